@@ -1,0 +1,33 @@
+# The two commands a new user runs: `make demo` (the main job on embedded data) and `make test`.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test install lint bench clean
+
+$(PY):
+	python3 -m venv $(VENV)
+
+$(STAMP): $(PY) pyproject.toml
+	$(PIP) install -q -e ".[test]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/peft-motion demo --config experiments/demo.yaml
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check peft_motion tests bench
+
+bench: $(STAMP)
+	$(PY) bench/bench_ynet.py
+	$(PY) bench/bench_adapters.py
+	$(PY) bench/bench_data.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,8 @@
+"""peft_motion: motion style transfer for trajectory forecasters (MoSA, CoRL 2022) on Hugging Face PEFT.
+
+Importing this package registers Y-Net and Y-Net-Mod with transformers' Auto classes and timm, and
+MoSA (and the parallel-adapter baseline) as PEFT methods, so that ``get_peft_model`` and
+``PeftModel.from_pretrained`` work with them. Import it before loading any MoSA adapter.
+"""
+
+__version__ = "0.1.0"
