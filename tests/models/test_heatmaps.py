@@ -1,0 +1,66 @@
+"""Heatmap conventions of the authors' Y-Net code: distance maps, Gaussian targets, crops."""
+
+import pytest
+import torch
+
+from peft_motion.models.ynet.heatmaps import (
+    crop_heatmaps,
+    default_template_size,
+    distance_template,
+    gaussian_template,
+)
+
+
+def test_default_template_size_follows_4200_times_resize():
+    assert default_template_size(0.25) == 1050
+    assert default_template_size(0.33) == 1386
+
+
+def test_distance_template_is_zero_at_centre_and_two_at_corner():
+    template = distance_template(101)
+    assert template[50, 50] == 0
+    assert torch.isclose(template.max(), torch.tensor(2.0))
+    assert torch.isclose(template[0, 0], torch.tensor(2.0))
+    assert template[50, 0] < template[0, 0]
+
+
+def test_gaussian_template_sums_to_one_with_peak_at_centre():
+    template = gaussian_template(200, kernel_length=31, sigma=4.0)
+    assert torch.isclose(template.sum(), torch.tensor(1.0), atol=1e-5)
+    assert torch.equal(torch.tensor(divmod(int(template.argmax()), 200)), torch.tensor([100, 100]))
+    assert abs(template.max().item() - 1 / (2 * torch.pi * 16)) < 1e-3
+
+
+def test_crop_places_template_centre_on_rounded_point():
+    template = distance_template(401)
+    xy = torch.tensor([[[10.4, 20.6], [63.0, 0.0]], [[0.0, 47.0], [31.5, 31.5]]])
+    maps = crop_heatmaps(template, xy, height=48, width=64)
+    assert maps.shape == (2, 2, 48, 64)
+    flat = maps.flatten(-2).argmin(-1)
+    rows, cols = flat // 64, flat % 64
+    expected = torch.round(xy).long()
+    assert torch.equal(cols, expected[..., 0])
+    assert torch.equal(rows, expected[..., 1])
+    assert torch.all(maps.flatten(-2).min(-1).values == 0)
+
+
+def test_crop_of_gaussian_template_sums_to_one_inside_the_scene():
+    maps = crop_heatmaps(gaussian_template(301), torch.tensor([[40.0, 30.0], [70.2, 50.7]]), 96, 128)
+    assert torch.allclose(maps.sum((-2, -1)), torch.ones(2), atol=1e-5)
+
+
+def test_crop_matches_a_sliced_window():
+    template = torch.arange(81.0 * 81).view(81, 81)
+    maps = crop_heatmaps(template, torch.tensor([5.0, 7.0]), 10, 12)
+    assert torch.equal(maps, template[40 - 7 : 40 - 7 + 10, 40 - 5 : 40 - 5 + 12])
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_crop_rejects_non_finite_coordinates(bad):
+    with pytest.raises(ValueError, match="NaN or inf"):
+        crop_heatmaps(distance_template(65), torch.tensor([[1.0, bad]]), 8, 8)
+
+
+def test_crop_rejects_wrong_xy_shape():
+    with pytest.raises(ValueError, match=r"\(\.\.\., 2\)"):
+        crop_heatmaps(distance_template(65), torch.zeros(3, 3), 8, 8)
