@@ -1,0 +1,301 @@
+"""The experiment config: one YAML file per paper setup, loaded into dataclasses and validated up front.
+
+Everything a run needs is checked when the file is loaded (unknown keys, methods, groups, schedules,
+missing files) or, for what needs the data or the checkpoint, by ``check_*`` helpers the commands call
+before any training starts. Relative paths are resolved against the current directory; the environment
+variable ``PEFT_MOTION_DATA_ROOT`` overrides ``data.root``.
+"""
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from peft_motion.training.trainer import LR_SCHEDULES
+
+
+__all__ = [
+    "ADAPTATION_METHODS",
+    "DATA_ROOT_ENV",
+    "AdaptConfig",
+    "ConfigError",
+    "DataConfig",
+    "EvaluationConfig",
+    "ExperimentConfig",
+    "MethodSpec",
+    "ModelConfig",
+    "PretrainConfig",
+    "check_checkpoint_fits",
+    "check_n_target",
+    "load_experiment_config",
+]
+
+DATA_ROOT_ENV = "PEFT_MOTION_DATA_ROOT"
+ADAPTATION_METHODS = ("mosa", "full", "encoder", "parallel", "norm", "bias", "head", "module")
+MODEL_TYPES = ("ynet", "ynet_mod")
+GROUP_ALIASES = {"S": "scene", "A": "agent", "F": "fusion"}
+"""The paper's Y-Net-Mod table names encoder groups by letter: S(cene), A(gent motion), F(usion)."""
+KNOWN_GROUPS = ("scene", "agent", "fusion", "encoder")
+
+
+class ConfigError(ValueError):
+    """A config file (or what it names) cannot be used; the message names the file, the field and the fix."""
+
+
+@dataclass
+class DataConfig:
+    """Where the data lives and which windows form the source and target domains.
+
+    ``source`` and ``target`` are selections handed to the data package (scenes, labels, speed range, …);
+    ``mode`` is ``scene`` (the authors' whole-scene input) or ``crop`` (a ``crop_size`` window around the
+    last observed position, for CPUs).
+    """
+
+    dataset: str = "sdd"
+    root: str = "../shared/data"
+    horizon: str = "shortterm"
+    mode: str = "scene"
+    crop_size: int = 256
+    source: dict = field(default_factory=dict)
+    target: dict = field(default_factory=dict)
+    source_split: tuple[float, float, float] = (0.7, 0.1, 0.2)
+    target_val: int = 80
+    target_test: int | None = None
+    n_target_rule: str = "first"
+    split_seed: int = 1
+    synthetic_seed: int | None = None
+
+
+@dataclass
+class ModelConfig:
+    """Which forecaster: ``type`` (ynet, ynet_mod), a preset of the authors' settings, and overrides."""
+
+    type: str = "ynet"
+    preset: str = "sdd_shortterm"
+    overrides: dict = field(default_factory=dict)
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation settings shared by pretraining and adaptation (Adam, the paper's batch of 10)."""
+
+    epochs: int = 100
+    batch_size: int = 10
+    learning_rate: float = 5e-5
+    lr_schedule: str = "constant"
+    lr_milestones: tuple[int, ...] = (20,)
+    lr_gamma: float = 0.1
+    early_stop: int | None = None
+    max_steps: int = -1
+
+
+@dataclass
+class PretrainConfig(TrainConfig):
+    """Pretraining on the source domain; ``checkpoint`` skips it and loads that model instead."""
+
+    augment: bool = False
+    checkpoint: str | None = None
+    max_train_windows: int | None = None
+
+
+@dataclass
+class MethodSpec:
+    """One adaptation method of the benchmark: ``method`` for ``prepare_for_adaptation`` plus its options."""
+
+    name: str
+    method: str
+    learning_rate: float
+    options: dict = field(default_factory=dict)
+
+
+@dataclass
+class AdaptConfig(TrainConfig):
+    """The few-shot protocol: methods × ``n_target`` × ``seeds``, each trained with these settings."""
+
+    methods: list[MethodSpec] = field(default_factory=list)
+    n_target: tuple[int, ...] = (10, 20, 30)
+    seeds: tuple[int, ...] = (1, 2, 3, 4, 5)
+
+
+@dataclass
+class EvaluationConfig:
+    """K samples per agent, sampling rounds averaged at test time, plots of a few test scenes."""
+
+    num_samples: int = 20
+    num_rounds: int = 3
+    val_rounds: int = 1
+    plot_scenes: int = 4
+    max_test_windows: int | None = None
+
+
+@dataclass
+class ExperimentConfig:
+    name: str
+    path: Path
+    output_dir: Path
+    data: DataConfig
+    model: ModelConfig
+    pretrain: PretrainConfig
+    adapt: AdaptConfig
+    evaluation: EvaluationConfig
+    show_progress: bool = True
+
+    @property
+    def data_root(self) -> Path:
+        return Path(os.environ.get(DATA_ROOT_ENV) or self.data.root).expanduser().resolve()
+
+    def method(self, name: str) -> MethodSpec:
+        for spec in self.adapt.methods:
+            if spec.name == name:
+                return spec
+        raise ConfigError(f"{self.path}: adapt.methods has no method {name!r}; known: {[m.name for m in self.adapt.methods]}")
+
+
+def _fail(path: Path, field_name: str, message: str) -> ConfigError:
+    return ConfigError(f"{path}: field '{field_name}': {message}")
+
+
+def _build(cls, values: Any, path: Path, prefix: str, **extra):
+    """Dataclass ``cls`` from a mapping, rejecting unknown keys and converting lists to tuples."""
+    if values is None:
+        values = {}
+    if not isinstance(values, dict):
+        raise _fail(path, prefix, f"expected a mapping, got {type(values).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields) - set(extra))
+    if unknown:
+        raise _fail(path, prefix, f"unknown keys {unknown}; valid keys: {sorted(set(fields) - set(extra))}")
+    kwargs = {}
+    for key, value in values.items():
+        default = fields[key].default
+        kwargs[key] = tuple(value) if isinstance(value, list) and isinstance(default, tuple) else value
+    try:
+        return cls(**kwargs, **extra)
+    except TypeError as error:
+        raise _fail(path, prefix, str(error)) from None
+
+
+def _normalise_groups(groups, path: Path, field_name: str) -> list[str]:
+    if isinstance(groups, str):
+        groups = groups.replace("+", ",").split(",")
+    names = [GROUP_ALIASES.get(str(g).strip(), str(g).strip()) for g in groups]
+    unknown = [g for g in names if g not in KNOWN_GROUPS]
+    if unknown or not names:
+        raise _fail(path, field_name, f"unknown groups {unknown or groups}; valid: {list(KNOWN_GROUPS)} or S, A, F")
+    return names
+
+
+def _methods(values: Any, path: Path) -> list[MethodSpec]:
+    if not isinstance(values, dict) or not values:
+        raise _fail(path, "adapt.methods", "expected a non-empty mapping of name -> {learning_rate, ...}")
+    specs = []
+    for name, options in values.items():
+        where = f"adapt.methods.{name}"
+        options = dict(options or {})
+        method = options.pop("method", name)
+        if method not in ADAPTATION_METHODS:
+            raise _fail(path, where, f"unknown method {method!r}; valid: {list(ADAPTATION_METHODS)}")
+        if "learning_rate" not in options:
+            raise _fail(path, where, "missing learning_rate (the paper sets one per method)")
+        learning_rate = float(options.pop("learning_rate"))
+        if "groups" in options:
+            options["groups"] = _normalise_groups(options["groups"], path, f"{where}.groups")
+        specs.append(MethodSpec(name=str(name), method=method, learning_rate=learning_rate, options=options))
+    return specs
+
+
+def _check_train(config: TrainConfig, path: Path, prefix: str) -> None:
+    if config.lr_schedule not in LR_SCHEDULES:
+        raise _fail(path, f"{prefix}.lr_schedule", f"expected one of {list(LR_SCHEDULES)}, got {config.lr_schedule!r}")
+    if config.epochs < 1 or config.batch_size < 1:
+        raise _fail(path, prefix, f"epochs and batch_size must be >= 1, got {config.epochs} and {config.batch_size}")
+    for name in ("learning_rate", "lr_gamma"):
+        setattr(config, name, float(getattr(config, name)))
+
+
+def load_experiment_config(path: str | os.PathLike, overrides: dict | None = None) -> ExperimentConfig:
+    """Read and validate an experiment YAML; ``overrides`` (section -> {key: value}) are applied first."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: experiment config not found")
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML: {error}") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(raw).__name__}")
+    for section, values in (overrides or {}).items():
+        raw[section] = {**(raw.get(section) or {}), **values} if isinstance(values, dict) else values
+    known = {"name", "output_dir", "data", "model", "pretrain", "adapt", "evaluation", "show_progress"}
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise ConfigError(f"{path}: unknown top-level keys {unknown}; valid: {sorted(known)}")
+
+    adapt_raw = dict(raw.get("adapt") or {})
+    methods = _methods(adapt_raw.pop("methods", None), path)
+    config = ExperimentConfig(
+        name=str(raw.get("name") or path.stem),
+        path=path,
+        output_dir=Path(raw.get("output_dir") or Path("runs") / path.stem),
+        data=_build(DataConfig, raw.get("data"), path, "data"),
+        model=_build(ModelConfig, raw.get("model"), path, "model"),
+        pretrain=_build(PretrainConfig, raw.get("pretrain"), path, "pretrain"),
+        adapt=_build(AdaptConfig, adapt_raw, path, "adapt", methods=methods),
+        evaluation=_build(EvaluationConfig, raw.get("evaluation"), path, "evaluation"),
+        show_progress=bool(raw.get("show_progress", True)),
+    )
+    _check_train(config.pretrain, path, "pretrain")
+    _check_train(config.adapt, path, "adapt")
+    if config.model.type not in MODEL_TYPES:
+        raise _fail(path, "model.type", f"expected one of {list(MODEL_TYPES)}, got {config.model.type!r}")
+    if config.data.mode not in ("scene", "crop"):
+        raise _fail(path, "data.mode", f"expected 'scene' or 'crop', got {config.data.mode!r}")
+    if config.data.n_target_rule not in ("first", "seed"):
+        raise _fail(path, "data.n_target_rule", f"expected 'first' or 'seed', got {config.data.n_target_rule!r}")
+    if not config.adapt.n_target or min(config.adapt.n_target) < 1:
+        raise _fail(path, "adapt.n_target", f"expected positive sample counts, got {config.adapt.n_target}")
+    if config.pretrain.checkpoint is not None:
+        checkpoint = Path(config.pretrain.checkpoint)
+        if not (checkpoint / "config.json").is_file():
+            raise _fail(path, "pretrain.checkpoint", f"{checkpoint} is not a saved model folder (no config.json)")
+    return config
+
+
+def check_n_target(config: ExperimentConfig, num_target_train: int) -> None:
+    """Every requested N_target must fit in the target training set."""
+    too_large = [n for n in config.adapt.n_target if n > num_target_train]
+    if too_large:
+        raise _fail(
+            config.path,
+            "adapt.n_target",
+            f"{too_large} larger than the target training set ({num_target_train} windows after the "
+            f"{config.data.target_val} validation and test windows are set aside)",
+        )
+
+
+_ARCHITECTURE_FIELDS = (
+    "model_type", "semantic_classes", "obs_len", "pred_len", "waypoints", "encoder_channels", "decoder_channels",
+    "n_fusion",
+)
+
+
+def check_checkpoint_fits(checkpoint: str | os.PathLike, expected_config) -> None:
+    """Raise ``ConfigError`` when a saved model's architecture differs from ``expected_config``'s."""
+    config_file = Path(checkpoint) / "config.json"
+    if not config_file.is_file():
+        raise ConfigError(f"{checkpoint}: not a saved model folder (no config.json)")
+    saved = json.loads(config_file.read_text())
+    expected = expected_config.to_dict()
+    mismatched = {
+        key: (saved.get(key), expected.get(key))
+        for key in _ARCHITECTURE_FIELDS
+        if key in expected or key in saved
+        if saved.get(key) != expected.get(key)
+    }
+    if mismatched:
+        details = ", ".join(f"{key}: checkpoint {got!r} vs config {want!r}" for key, (got, want) in mismatched.items())
+        raise ConfigError(f"{checkpoint}: the checkpoint does not fit the experiment's model ({details})")

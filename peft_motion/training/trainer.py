@@ -1,0 +1,178 @@
+"""``MotionTrainer``: ``transformers.Trainer`` for goal-heatmap forecasters (Y-Net, Y-Net-Mod, PEFT-wrapped).
+
+It owns what the stock Trainer cannot know: the heatmap loss (``compute_loss``), K-sample prediction with
+top-K metrics in original units (``prediction_step`` + ``compute_metrics``), the paper's optimizer (Adam)
+and learning-rate schedules (``create_scheduler``), and ``motion_training_arguments``, the
+TrainingArguments the paper's protocol needs (per-epoch evaluation, selection on validation ADE, CPU
+when no GPU, batch columns kept). Launch it under ``torchrun`` / ``accelerate launch`` for several
+processes; nothing here is specific to one process.
+"""
+
+import math
+
+import numpy as np
+import torch
+from transformers import EarlyStoppingCallback, Trainer, TrainingArguments
+
+from peft_motion.metrics import topk_displacement_errors
+
+
+__all__ = ["LR_SCHEDULES", "MotionTrainer", "early_stopping", "motion_training_arguments"]
+
+LR_SCHEDULES = ("constant", "step", "one_cycle")
+"""``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
+
+_MODEL_INPUTS = ("scene", "observed_maps")
+
+
+def motion_training_arguments(
+    output_dir: str,
+    *,
+    learning_rate: float,
+    num_train_epochs: float,
+    batch_size: int = 10,
+    seed: int = 1,
+    num_samples: int = 20,
+    evaluate: bool = True,
+    show_progress: bool = True,
+    **overrides,
+) -> TrainingArguments:
+    """TrainingArguments for the paper's protocol.
+
+    Evaluates and checkpoints once per epoch and, when ``evaluate``, keeps the checkpoint with the lowest
+    validation ``min_ade_{num_samples}`` (reloaded at the end). Runs on CPU when no GPU is visible.
+    ``overrides`` go to ``TrainingArguments`` unchanged.
+    """
+    per_epoch = "epoch" if evaluate else "no"
+    arguments = dict(
+        output_dir=output_dir,
+        learning_rate=learning_rate,
+        num_train_epochs=num_train_epochs,
+        per_device_train_batch_size=batch_size,
+        per_device_eval_batch_size=batch_size,
+        weight_decay=0.0,
+        seed=seed,
+        eval_strategy=per_epoch,
+        save_strategy="epoch",
+        logging_strategy="epoch",
+        save_total_limit=1,
+        load_best_model_at_end=evaluate,
+        metric_for_best_model=f"min_ade_{num_samples}" if evaluate else None,
+        greater_is_better=False if evaluate else None,
+        # Batches carry metric-only keys (future, pixel_scale, sample_id): keep every column.
+        remove_unused_columns=False,
+        label_names=["future"],
+        use_cpu=not torch.cuda.is_available(),
+        disable_tqdm=not show_progress,
+        report_to="none",
+        dataloader_num_workers=0,
+    )
+    arguments.update(overrides)
+    return TrainingArguments(**arguments)
+
+
+def early_stopping(patience: int | None) -> list:
+    """The paper's early stop (no better validation ADE for ``patience`` epochs) as Trainer callbacks."""
+    return [] if not patience else [EarlyStoppingCallback(early_stopping_patience=patience)]
+
+
+class MotionTrainer(Trainer):
+    """Trainer for models with ``model(scene, observed_maps, future) -> loss`` and ``model.predict``.
+
+    Args:
+        num_samples: K, the goals sampled per agent at evaluation (the paper's top-20).
+        num_rounds: sampling rounds averaged per evaluation (the authors test with 3).
+        lr_schedule: one of ``LR_SCHEDULES``.
+        lr_milestones: epochs after which ``step`` multiplies the rate by ``lr_gamma``.
+        lr_gamma: the step-decay factor.
+        *args, **kwargs: as ``transformers.Trainer``; the optimizer defaults to Adam (the paper's).
+    """
+
+    # The loss is a per-batch mean: let the Trainer divide it by the accumulation steps.
+    loss_is_scaled_for_ga = False
+
+    def __init__(
+        self,
+        *args,
+        num_samples: int = 20,
+        num_rounds: int = 1,
+        lr_schedule: str = "constant",
+        lr_milestones: tuple[int, ...] = (20,),
+        lr_gamma: float = 0.1,
+        **kwargs,
+    ):
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {lr_schedule!r}")
+        if num_samples < 1 or num_rounds < 1:
+            raise ValueError(f"num_samples and num_rounds must be >= 1, got {num_samples} and {num_rounds}")
+        super().__init__(*args, **kwargs)
+        if self.optimizer_cls_and_kwargs is None and self.optimizer is None:
+            self.optimizer_cls_and_kwargs = (torch.optim.Adam, {"lr": self.args.learning_rate})
+        self.num_samples = num_samples
+        self.num_rounds = num_rounds
+        self.lr_schedule = lr_schedule
+        self.lr_milestones = tuple(lr_milestones)
+        self.lr_gamma = lr_gamma
+        self.metric_names = tuple(
+            f"min_{name}_{num_samples}" for name in ("ade", "fde", "joint_ade", "joint_fde")
+        )
+        if self.compute_metrics is None:
+            self.compute_metrics = self.topk_metrics
+        # Heatmap targets have no token count: never pass num_items_in_batch to the model.
+        self.model_accepts_loss_kwargs = False
+
+    def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
+        outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
+        return (outputs.loss, outputs) if return_outputs else outputs.loss
+
+    def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
+        """Loss only, or K sampled futures per agent for ``num_rounds`` rounds scored as (B, rounds, metrics)."""
+        inputs = self._prepare_inputs(inputs)
+        with torch.no_grad():
+            if prediction_loss_only:
+                return self.compute_loss(model, inputs).detach(), None, None
+            errors = torch.stack([self._round_errors(model, inputs, r) for r in range(self.num_rounds)], dim=1)
+        return None, errors, inputs["sample_id"]
+
+    def _round_errors(self, model, inputs, round_index: int) -> torch.Tensor:
+        # Seeded by (seed, round, first window id): the same draws whatever the batch order or process count.
+        generator = torch.Generator(device=inputs["scene"].device)
+        generator.manual_seed(self.args.seed * 1_000_003 + round_index * 10_007 + int(inputs["sample_id"][0]))
+        prediction = self.accelerator.unwrap_model(model).predict(
+            **{key: inputs[key] for key in _MODEL_INPUTS},
+            observed=inputs["observed"],
+            num_goals=self.num_samples,
+            generator=generator,
+        )
+        errors = topk_displacement_errors(
+            prediction.trajectories, prediction.goals, inputs["future"], pixel_scale=inputs["pixel_scale"]
+        )
+        return torch.stack([errors[name] for name in self.metric_names], dim=-1)
+
+    def topk_metrics(self, eval_prediction) -> dict[str, float]:
+        """Mean over agents and rounds of each top-K error (``compute_metrics`` default)."""
+        errors = np.asarray(eval_prediction.predictions, dtype=np.float64)  # (N, rounds, metrics)
+        return dict(zip(self.metric_names, errors.mean(axis=(0, 1)).tolist()))
+
+    def create_scheduler(self, num_training_steps: int, optimizer: torch.optim.Optimizer | None = None):
+        if self.lr_scheduler is None:
+            optimizer = self.optimizer if optimizer is None else optimizer
+            if self.lr_schedule == "step":
+                steps_per_epoch = self.update_steps_per_epoch()
+                milestones = [epoch * steps_per_epoch for epoch in self.lr_milestones]
+                self.lr_scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, milestones, gamma=self.lr_gamma)
+            elif self.lr_schedule == "one_cycle":
+                self.lr_scheduler = torch.optim.lr_scheduler.OneCycleLR(
+                    optimizer, max_lr=[group["lr"] for group in optimizer.param_groups], total_steps=num_training_steps
+                )
+            else:
+                self.lr_scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda _: 1.0)
+            self._created_lr_scheduler = True
+        return self.lr_scheduler
+
+    def update_steps_per_epoch(self) -> int:
+        """Optimizer steps per epoch on this process, as the Trainer's loop counts them."""
+        per_step = self.args.per_device_train_batch_size * self.args.world_size
+        batches = len(self.train_dataset) / per_step
+        batches = math.floor(batches) if self.args.dataloader_drop_last else math.ceil(batches)
+        return max(batches // self.args.gradient_accumulation_steps, 1)
