@@ -6,3 +6,5 @@ MoSA (and the parallel-adapter baseline) as PEFT methods, so that ``get_peft_mod
 """
 
 __version__ = "0.1.0"
+
+from .models import YNet, YNetConfig, YNetMod, YNetModConfig, YNetOutput, YNetPrediction

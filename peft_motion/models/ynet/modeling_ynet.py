@@ -1,0 +1,349 @@
+"""Y-Net and Y-Net-Mod as transformers ``PreTrainedModel`` s: encoders, the U-Net decoder, loss and inference.
+
+Module and parameter names are the authors' (``encoder.stages.0.0.weight``, ``goal_decoder.center.0.weight``,
+``encoder.scene_stages...`` for Y-Net-Mod), so their checkpoints load with ``strict=True`` once the segmentation
+network's keys are dropped (see :mod:`peft_motion.models.ynet.official`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from transformers import PreTrainedModel
+from transformers import initialization as init
+from transformers.utils import ModelOutput
+
+from .configuration_ynet import YNetConfig, YNetModConfig
+from .heatmaps import crop_heatmaps, distance_template, gaussian_template
+from .sampling import sample_waypoints, softargmax
+
+
+def _conv3x3(in_channels: int, out_channels: int) -> nn.Conv2d:
+    return nn.Conv2d(in_channels, out_channels, kernel_size=3, stride=1, padding=1)
+
+
+def _first_stage(in_channels: int, out_channels: int) -> nn.Sequential:
+    return nn.Sequential(_conv3x3(in_channels, out_channels), nn.ReLU())
+
+
+def _down_stage(in_channels: int, out_channels: int) -> nn.Sequential:
+    """MaxPool, then two conv+ReLU (indices 0 pool, 1 conv, 2 relu, 3 conv, 4 relu as in the authors' code)."""
+    return nn.Sequential(
+        nn.MaxPool2d(kernel_size=2, stride=2),
+        _conv3x3(in_channels, out_channels),
+        nn.ReLU(),
+        _conv3x3(out_channels, out_channels),
+        nn.ReLU(),
+    )
+
+
+def _pool_stage() -> nn.Sequential:
+    return nn.Sequential(nn.MaxPool2d(kernel_size=2, stride=2))
+
+
+class YNetEncoder(nn.Module):
+    """Y-Net encoder: 6 stages (one conv, four pool+2 conv, a final pool); returns all 6 feature maps."""
+
+    def __init__(self, in_channels: int, channels: list[int]):
+        super().__init__()
+        self.stages = nn.ModuleList(
+            [_first_stage(in_channels, channels[0])]
+            + [_down_stage(channels[i], channels[i + 1]) for i in range(len(channels) - 1)]
+            + [_pool_stage()]
+        )
+
+    def forward(self, x: Tensor) -> list[Tensor]:
+        features = []
+        for stage in self.stages:
+            x = stage(x)
+            features.append(x)
+        return features
+
+
+class YNetModEncoder(nn.Module):
+    """Y-Net-Mod encoder: separate scene and motion branches (half width each), concatenated per level as
+    ``[scene, motion]``, then shared fusion stages; the 6 outputs have the same shapes as :class:`YNetEncoder`'s."""
+
+    def __init__(self, scene_channels: int, motion_channels: int, channels: list[int], n_fusion: int):
+        super().__init__()
+        half = [c // 2 for c in channels]
+        n_separate = len(channels) - n_fusion - 1
+        self.scene_stages = self._branch(scene_channels, half, n_separate)
+        self.motion_stages = self._branch(motion_channels, half, n_separate)
+        self.fusion_stages = nn.ModuleList(
+            [_down_stage(channels[i], channels[i + 1]) for i in range(n_separate, len(channels) - 1)] + [_pool_stage()]
+        )
+
+    @staticmethod
+    def _branch(in_channels: int, half: list[int], n_separate: int) -> nn.ModuleList:
+        return nn.ModuleList(
+            [_first_stage(in_channels, half[0])] + [_down_stage(half[i - 1], half[i]) for i in range(1, n_separate + 1)]
+        )
+
+    def forward(self, scene: Tensor, motion: Tensor) -> list[Tensor]:
+        features = []
+        for scene_stage, motion_stage in zip(self.scene_stages, self.motion_stages):
+            scene, motion = scene_stage(scene), motion_stage(motion)
+            features.append(torch.cat([scene.expand(motion.shape[0], -1, -1, -1), motion], dim=1))
+        x = features[-1]
+        for stage in self.fusion_stages:
+            x = stage(x)
+            features.append(x)
+        return features
+
+
+class YNetDecoder(nn.Module):
+    """U-Net decoder from H/32 up to H: per-step logits ``(B, output_len, H, W)``.
+
+    ``extra_channels`` is added to every skip feature (the waypoint maps of the trajectory decoder).
+    """
+
+    def __init__(self, encoder_channels: list[int], decoder_channels: list[int], output_len: int, extra_channels=0):
+        super().__init__()
+        skip_channels = [c + extra_channels for c in encoder_channels][::-1]
+        center_channels = skip_channels[0]
+        self.center = nn.Sequential(
+            _conv3x3(center_channels, 2 * center_channels),
+            nn.ReLU(),
+            _conv3x3(2 * center_channels, 2 * center_channels),
+            nn.ReLU(),
+        )
+        upsample_in = [2 * center_channels] + list(decoder_channels[:-1])
+        upsample_out = [c // 2 for c in upsample_in]
+        self.upsample_conv = nn.ModuleList(_conv3x3(c_in, c_out) for c_in, c_out in zip(upsample_in, upsample_out))
+        self.decoder = nn.ModuleList(
+            nn.Sequential(_conv3x3(skip + up, out), nn.ReLU(), _conv3x3(out, out), nn.ReLU())
+            for skip, up, out in zip(skip_channels, upsample_out, decoder_channels)
+        )
+        self.predictor = nn.Conv2d(decoder_channels[-1], output_len, kernel_size=1, stride=1, padding=0)
+
+    def forward(self, features: list[Tensor]) -> Tensor:
+        features = features[::-1]
+        x = self.center(features[0])
+        for skip, block, upsample_conv in zip(features[1:], self.decoder, self.upsample_conv):
+            x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+            x = torch.cat([upsample_conv(x), skip], dim=1)
+            x = block(x)
+        return self.predictor(x)
+
+
+@dataclass
+class YNetOutput(ModelOutput):
+    """``loss`` (with ``future``), goal-decoder logits and, with ``future``, teacher-forced trajectory logits;
+    both logits are ``(B, pred_len, H, W)``."""
+
+    loss: Tensor | None = None
+    goal_logits: Tensor | None = None
+    traj_logits: Tensor | None = None
+
+
+@dataclass
+class YNetPrediction(ModelOutput):
+    """Sampled futures in model pixels: ``trajectories (B, K, pred_len, 2)``, the sampled goals ``(B, K, 2)`` (the
+    authors' FDE uses them), all sampled waypoints ``(B, K, n_waypoints, 2)`` and the goal logits."""
+
+    trajectories: Tensor | None = None
+    goals: Tensor | None = None
+    waypoints: Tensor | None = None
+    goal_logits: Tensor | None = None
+
+
+def waypoint_pyramid(maps: Tensor, num_levels: int) -> list[Tensor]:
+    """``maps`` avg-pooled by ``2**i`` for ``i = 0..num_levels-1`` (the trajectory decoder's conditioning)."""
+    return [maps] + [F.avg_pool2d(maps, kernel_size=2**i, stride=2**i) for i in range(1, num_levels)]
+
+
+class YNetPreTrainedModel(PreTrainedModel):
+    """Shared loss and inference of Y-Net and Y-Net-Mod; subclasses build ``encoder`` and define :meth:`encode`."""
+
+    config_class = YNetConfig
+    base_model_prefix = "ynet"
+    main_input_name = "scene"
+    input_modalities = "image"
+    accepts_loss_kwargs = False
+    supports_gradient_checkpointing = False
+
+    def __init__(self, config: YNetConfig):
+        super().__init__(config)
+        self._templates: dict[tuple, Tensor] = {}
+        self.encoder = self._build_encoder(config)
+        self.goal_decoder = YNetDecoder(config.encoder_channels, config.decoder_channels, config.pred_len)
+        self.traj_decoder = YNetDecoder(
+            config.encoder_channels, config.decoder_channels, config.pred_len, extra_channels=config.num_waypoints
+        )
+        self.post_init()
+
+    def _build_encoder(self, config: YNetConfig) -> nn.Module:
+        raise NotImplementedError
+
+    def encode(self, scene: Tensor, observed_maps: Tensor) -> list[Tensor]:
+        """The 6 encoder feature maps for a semantic ``scene`` and the observed distance maps."""
+        raise NotImplementedError
+
+    def _init_weights(self, module):
+        # torch's own Conv2d default (kaiming-uniform a=sqrt(5), uniform bias), instead of v5's N(0, 0.02)
+        if isinstance(module, nn.Conv2d):
+            init.kaiming_uniform_(module.weight, a=math.sqrt(5))
+            if module.bias is not None:
+                bound = 1 / math.sqrt(module.weight[0].numel())
+                init.uniform_(module.bias, -bound, bound)
+
+    # ---- heatmaps --------------------------------------------------------------------------------------------
+
+    def _template(self, kind: str, like: Tensor) -> Tensor:
+        cfg = self.config
+        key = (kind, like.device, like.dtype)
+        if key not in self._templates:
+            size = cfg.heatmap_template_size
+            template = (
+                distance_template(size)
+                if kind == "distance"
+                else gaussian_template(size, cfg.kernel_length, cfg.kernel_sigma)
+            )
+            self._templates[key] = template.to(device=like.device, dtype=like.dtype)
+        return self._templates[key]
+
+    def distance_maps(self, xy: Tensor, like: Tensor) -> Tensor:
+        """Distance maps ``(..., H, W)`` of positions ``xy (..., 2)`` on the grid of ``like (B, C, H, W)``."""
+        return crop_heatmaps(self._template("distance", like), xy, like.shape[-2], like.shape[-1])
+
+    def gaussian_maps(self, xy: Tensor, like: Tensor) -> Tensor:
+        """Sum-normalised Gaussian targets ``(..., H, W)`` of positions ``xy (..., 2)``."""
+        return crop_heatmaps(self._template("gaussian", like), xy, like.shape[-2], like.shape[-1])
+
+    # ---- checks ----------------------------------------------------------------------------------------------
+
+    def _check_maps(self, scene: Tensor, observed_maps: Tensor) -> None:
+        cfg, name = self.config, type(self).__name__
+        for field, tensor, channels in (
+            ("scene", scene, cfg.semantic_classes),
+            ("observed_maps", observed_maps, cfg.obs_len),
+        ):
+            if tensor.ndim != 4:
+                raise ValueError(f"{name}: {field} must be (B, C, H, W), got shape {tuple(tensor.shape)}")
+            if tensor.shape[1] != channels:
+                what = "semantic_classes" if field == "scene" else "obs_len"
+                raise ValueError(
+                    f"{name}: {field} has {tensor.shape[1]} channels, expected {what}={channels} "
+                    f"(shape {tuple(tensor.shape)})"
+                )
+        height, width = scene.shape[-2:]
+        if height % cfg.division_factor or width % cfg.division_factor:
+            raise ValueError(
+                f"{name}: scene height and width must be multiples of {cfg.division_factor}, got {height}x{width} "
+                "(pad bottom/right as the authors do)"
+            )
+        if observed_maps.shape[-2:] != scene.shape[-2:]:
+            raise ValueError(
+                f"{name}: observed_maps are {tuple(observed_maps.shape[-2:])} but scene is {(height, width)}"
+            )
+        if scene.shape[0] not in (1, observed_maps.shape[0]):
+            raise ValueError(
+                f"{name}: scene batch {scene.shape[0]} must be 1 or match observed_maps batch {observed_maps.shape[0]}"
+            )
+
+    def _check_coordinates(self, field: str, xy: Tensor, batch: int, steps: int) -> None:
+        name = type(self).__name__
+        if xy.shape != (batch, steps, 2):
+            raise ValueError(f"{name}: {field} must have shape {(batch, steps, 2)}, got {tuple(xy.shape)}")
+        if not torch.isfinite(xy).all():
+            raise ValueError(f"{name}: {field} contains NaN or inf coordinates")
+
+    # ---- forward / inference ---------------------------------------------------------------------------------
+
+    def decode_trajectories(self, features: list[Tensor], waypoints_xy: Tensor) -> Tensor:
+        """Trajectory-decoder logits ``(B, pred_len, H, W)`` conditioned on waypoints ``(B, n_waypoints, 2)``."""
+        maps = self.distance_maps(waypoints_xy, features[0])
+        pyramid = waypoint_pyramid(maps, len(features))
+        return self.traj_decoder([torch.cat([f, m], dim=1) for f, m in zip(features, pyramid)])
+
+    def forward(self, scene: Tensor, observed_maps: Tensor, future: Tensor | None = None) -> YNetOutput:
+        """Goal logits; with ``future (B, pred_len, 2)`` also the teacher-forced trajectory logits and the loss
+        (BCE-with-logits of both decoders against the Gaussian targets, times ``loss_scale``)."""
+        self._check_maps(scene, observed_maps)
+        features = self.encode(scene, observed_maps)
+        goal_logits = self.goal_decoder(features)
+        if future is None:
+            return YNetOutput(goal_logits=goal_logits)
+        self._check_coordinates("future", future, observed_maps.shape[0], self.config.pred_len)
+        targets = self.gaussian_maps(future, goal_logits)
+        traj_logits = self.decode_trajectories(features, future[:, self.config.waypoints])
+        loss = (
+            F.binary_cross_entropy_with_logits(goal_logits, targets)
+            + F.binary_cross_entropy_with_logits(traj_logits, targets)
+        ) * self.config.loss_scale
+        return YNetOutput(loss=loss, goal_logits=goal_logits, traj_logits=traj_logits)
+
+    @torch.no_grad()
+    def predict(
+        self,
+        scene: Tensor,
+        observed_maps: Tensor,
+        observed: Tensor | None = None,
+        num_goals: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> YNetPrediction:
+        """Sample ``num_goals`` (default ``config.num_goals``) goals and decode one trajectory per waypoint sample.
+
+        ``observed (B, obs_len, 2)`` is needed only with ``config.use_cws`` (it uses the last observed position).
+        K is ``num_goals`` with one waypoint, ``num_goals * config.num_trajectories`` with more (the authors' rule).
+        """
+        cfg = self.config
+        self._check_maps(scene, observed_maps)
+        batch = observed_maps.shape[0]
+        last_observed = None
+        if observed is not None:
+            self._check_coordinates("observed", observed, batch, cfg.obs_len)
+            last_observed = observed[:, -1]
+        if cfg.use_cws and cfg.num_waypoints > 1 and last_observed is None:
+            raise ValueError(f"{type(self).__name__}.predict: config.use_cws needs `observed` (B, obs_len, 2)")
+        features = self.encode(scene, observed_maps)
+        goal_logits = self.goal_decoder(features)
+        waypoints = sample_waypoints(
+            goal_logits[:, cfg.waypoints], cfg, num_goals or cfg.num_goals, last_observed, generator
+        )  # (B, K, n_wp, 2)
+        trajectories = torch.stack(
+            [softargmax(self.decode_trajectories(features, waypoints[:, k])) for k in range(waypoints.shape[1])],
+            dim=1,
+        )
+        return YNetPrediction(
+            trajectories=trajectories, goals=waypoints[:, :, -1], waypoints=waypoints, goal_logits=goal_logits
+        )
+
+    @classmethod
+    def from_official_checkpoint(cls, path_or_state_dict, config: YNetConfig | None = None, allow_pickle=False):
+        """Build the model from a checkpoint saved by the authors' code (see :mod:`.official`)."""
+        from .official import load_official_checkpoint
+
+        return load_official_checkpoint(cls, path_or_state_dict, config=config, allow_pickle=allow_pickle)
+
+
+class YNet(YNetPreTrainedModel):
+    """Y-Net (Mangalam et al., ICCV 2021) as used by MoSA: one encoder over ``[scene, observed_maps]``."""
+
+    config_class = YNetConfig
+
+    def _build_encoder(self, config: YNetConfig) -> nn.Module:
+        return YNetEncoder(config.semantic_classes + config.obs_len, config.encoder_channels)
+
+    def encode(self, scene: Tensor, observed_maps: Tensor) -> list[Tensor]:
+        scene = scene.expand(observed_maps.shape[0], -1, -1, -1)
+        return self.encoder(torch.cat([scene, observed_maps], dim=1))
+
+
+class YNetMod(YNetPreTrainedModel):
+    """Y-Net-Mod (MoSA's modular Y-Net): separate scene and agent-motion encoders fused after H/4."""
+
+    config_class = YNetModConfig
+
+    def _build_encoder(self, config: YNetModConfig) -> nn.Module:
+        if not isinstance(config, YNetModConfig):
+            raise TypeError(f"YNetMod needs a YNetModConfig, got {type(config).__name__}")
+        return YNetModEncoder(config.semantic_classes, config.obs_len, config.encoder_channels, config.n_fusion)
+
+    def encode(self, scene: Tensor, observed_maps: Tensor) -> list[Tensor]:
+        return self.encoder(scene, observed_maps)
