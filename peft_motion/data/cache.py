@@ -13,6 +13,7 @@ import json
 import os
 import tempfile
 import warnings
+import zipfile
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import IO
@@ -95,6 +96,6 @@ def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray] | None:
     try:
         with np.load(path, allow_pickle=False) as data:
             return {name: data[name] for name in data.files}
-    except Exception as error:  # a corrupt entry is a cache miss, never a crash
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:  # corrupt entry = a miss
         warnings.warn(f"Ignoring unreadable cache file {path} ({error}); it will be rebuilt.", stacklevel=2)
         return None

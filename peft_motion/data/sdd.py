@@ -199,7 +199,9 @@ def _locate_bad_line(path: Path, text: str) -> str:
         if not tokens:
             continue
         if len(tokens) != NUM_COLUMNS:
-            return f"{path}, line {lineno}: expected {NUM_COLUMNS} space-separated columns, got {len(tokens)}: {line!r}"
+            return (
+                f"{path}, line {lineno}: expected {NUM_COLUMNS} space-separated columns, got {len(tokens)}: {line!r}"
+            )
         for column, token in enumerate(tokens[:-1], start=1):
             try:
                 value = float(token)
@@ -307,7 +309,11 @@ def load_windows(
             arrays = _window_file(path, step=step, window=window, stride=stride, keep_first_row=keep_first_row)
             if cache is not None:
                 save_npz(entry, arrays)
-        keep = np.ones(len(arrays["xy"]), dtype=bool) if label_codes is None else np.isin(arrays["label_code"], label_codes)
+        keep = (
+            np.ones(len(arrays["xy"]), dtype=bool)
+            if label_codes is None
+            else np.isin(arrays["label_code"], label_codes)
+        )
         if scenes is not None and not keep.any():
             raise ValueError(
                 f"{path}: no {window}-position windows (step {step}) left for scene {scene_id} after filtering "
