@@ -8,3 +8,5 @@ MoSA (and the parallel-adapter baseline) as PEFT methods, so that ``get_peft_mod
 __version__ = "0.1.0"
 
 from .models import YNet, YNetConfig, YNetMod, YNetModConfig, YNetOutput, YNetPrediction
+from .tuners import MoSAConfig, MoSAModel, ParallelConfig, ParallelModel  # registers the PEFT methods
+from .adaptation import AdaptationSummary, load_official, prepare_for_adaptation

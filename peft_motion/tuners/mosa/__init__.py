@@ -1,0 +1,11 @@
+"""MoSA (motion style adapters) as a PEFT method, registered as ``PeftType.MOSA`` with the prefix ``mosa_``."""
+
+from ..base import register_peft_method
+from .config import MoSAConfig
+from .layer import Conv2d, Linear, MoSALayer
+from .model import MoSAModel
+
+
+__all__ = ["Conv2d", "Linear", "MoSAConfig", "MoSALayer", "MoSAModel"]
+
+register_peft_method(name="mosa", config_cls=MoSAConfig, model_cls=MoSAModel, prefix="mosa_")
