@@ -315,11 +315,20 @@ class YNetPreTrainedModel(PreTrainedModel):
         )
 
     @classmethod
-    def from_official_checkpoint(cls, path_or_state_dict, config: YNetConfig | None = None, allow_pickle=False):
-        """Build the model from a checkpoint saved by the authors' code (see :mod:`.official`)."""
+    def from_official_checkpoint(
+        cls, path_or_state_dict, config: YNetConfig | None = None, allow_pickle: bool = False, preset: str | None = None
+    ):
+        """Build the model from a checkpoint saved by the authors' code (a path, a state dict or a module).
+
+        The architecture is read from the tensor shapes; ``preset`` (or a full ``config``) supplies the dataset
+        fields such as ``resize_factor``. A pickled whole module is only unpickled with ``allow_pickle=True``.
+        See :mod:`peft_motion.models.ynet.official`.
+        """
         from .official import load_official_checkpoint
 
-        return load_official_checkpoint(cls, path_or_state_dict, config=config, allow_pickle=allow_pickle)
+        return load_official_checkpoint(
+            cls, path_or_state_dict, config=config, allow_pickle=allow_pickle, preset=preset
+        )
 
 
 class YNet(YNetPreTrainedModel):

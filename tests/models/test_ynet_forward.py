@@ -1,0 +1,177 @@
+"""Y-Net forward (loss, teacher forcing), predict and the bad-input errors."""
+
+import pytest
+import torch
+import torch.nn.functional as F
+from ynet_testing import make_batch, tiny_model
+
+from peft_motion.models.ynet.heatmaps import crop_heatmaps, distance_template, gaussian_template
+
+
+def test_forward_without_future_returns_goal_logits_only(kind):
+    model = tiny_model(kind)
+    batch = make_batch(model)
+    out = model(batch["scene"], batch["observed_maps"])
+    assert out.loss is None and out.traj_logits is None
+    assert out.goal_logits.shape == (2, 12, 64, 96)
+
+
+def test_loss_is_scaled_bce_of_both_decoders_against_gaussian_targets(kind):
+    model = tiny_model(kind, "sdd_longterm")
+    batch = make_batch(model)
+    out = model(batch["scene"], batch["observed_maps"], batch["future"])
+    cfg = model.config
+    targets = crop_heatmaps(gaussian_template(cfg.heatmap_template_size, 31, 4.0), batch["future"], 64, 96)
+    features = model.encode(batch["scene"], batch["observed_maps"])
+    waypoint_maps = crop_heatmaps(distance_template(cfg.heatmap_template_size), batch["future"][:, [14, 29]], 64, 96)
+    traj_input = [
+        torch.cat([f, F.avg_pool2d(waypoint_maps, 2**i) if i else waypoint_maps], dim=1) for i, f in enumerate(features)
+    ]
+    traj_logits = model.traj_decoder(traj_input)
+    expected = 1000 * (
+        F.binary_cross_entropy_with_logits(out.goal_logits, targets)
+        + F.binary_cross_entropy_with_logits(traj_logits, targets)
+    )
+    assert torch.allclose(out.traj_logits, traj_logits)
+    assert torch.allclose(out.loss, expected)
+
+
+def test_loss_decreases_on_a_tiny_overfit(kind):
+    model = tiny_model(kind, seed=1).train()
+    batch = make_batch(model, batch=2, height=32, width=32, seed=1)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+    losses = []
+    for _ in range(30):
+        loss = model(batch["scene"], batch["observed_maps"], batch["future"]).loss
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.5 * losses[0]
+
+
+def test_scene_of_batch_one_is_shared_by_all_agents(kind):
+    model = tiny_model(kind)
+    batch = make_batch(model, batch=3)
+    shared = batch["scene"][:1]
+    out_shared = model(shared, batch["observed_maps"]).goal_logits
+    out_expanded = model(shared.expand(3, -1, -1, -1), batch["observed_maps"]).goal_logits
+    assert torch.allclose(out_shared, out_expanded, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "preset, overrides, k, n_waypoints",
+    [
+        ("sdd_shortterm", {}, 20, 1),
+        ("sdd_shortterm", dict(use_ttst=True, ttst_num_samples=500), 20, 1),
+        ("ind_longterm", {}, 20, 2),
+        ("ind_longterm", dict(num_trajectories=2), 40, 2),
+        ("ind_longterm", dict(use_cws=True, num_trajectories=2), 40, 2),
+        ("ind_longterm", dict(use_ttst=True, use_cws=True, ttst_num_samples=500), 20, 2),
+    ],
+)
+def test_predict_shapes_and_seeded_determinism(kind, preset, overrides, k, n_waypoints):
+    model = tiny_model(kind, preset, **overrides)
+    batch = make_batch(model, height=32, width=64)
+    runs = [
+        model.predict(batch["scene"], batch["observed_maps"], batch["observed"], generator=torch.Generator().manual_seed(s))
+        for s in (7, 7, 8)
+    ]
+    pred = runs[0]
+    cfg = model.config
+    assert pred.trajectories.shape == (2, k, cfg.pred_len, 2)
+    assert pred.goals.shape == (2, k, 2)
+    assert pred.waypoints.shape == (2, k, n_waypoints, 2)
+    assert torch.equal(pred.goals, pred.waypoints[:, :, -1])
+    assert pred.goal_logits.shape == (2, cfg.pred_len, 32, 64)
+    assert torch.isfinite(pred.trajectories).all()
+    assert torch.equal(runs[0].trajectories, runs[1].trajectories)
+    assert not torch.equal(runs[0].waypoints, runs[2].waypoints)
+    inside = (pred.waypoints >= 0).all() and (pred.waypoints[..., 0] <= 63).all() and (pred.waypoints[..., 1] <= 31).all()
+    assert inside
+
+
+def test_predict_samples_distinct_goals_without_replacement(kind):
+    model = tiny_model(kind)
+    batch = make_batch(model, height=32, width=32)
+    goals = model.predict(batch["scene"], batch["observed_maps"], num_goals=30, generator=torch.Generator().manual_seed(0)).goals
+    assert goals.shape == (2, 30, 2)
+    for agent in goals:
+        assert len({tuple(g.tolist()) for g in agent}) == 30
+    assert torch.equal(goals, goals.round())
+
+
+def test_predict_trajectory_is_the_softargmax_of_the_decoder_conditioned_on_the_sampled_goal():
+    model = tiny_model("ynet")
+    batch = make_batch(model, batch=1, height=32, width=32)
+    pred = model.predict(batch["scene"], batch["observed_maps"], num_goals=2, generator=torch.Generator().manual_seed(0))
+    features = model.encode(batch["scene"], batch["observed_maps"])
+    logits = model.decode_trajectories(features, pred.waypoints[:, 1])
+    probabilities = torch.softmax(logits.flatten(-2), -1).view_as(logits)
+    ys, xs = torch.meshgrid(torch.arange(32.0), torch.arange(32.0), indexing="ij")
+    expected = torch.stack([(probabilities * xs).sum((-2, -1)), (probabilities * ys).sum((-2, -1))], -1)
+    assert torch.allclose(pred.trajectories[:, 1], expected, atol=1e-3)
+
+
+# ---- bad input -----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "field, mutate, message",
+    [
+        ("scene", lambda t: t[:, :5], r"scene has 5 channels, expected semantic_classes=6"),
+        ("observed_maps", lambda t: t[:, :7], r"observed_maps has 7 channels, expected obs_len=8"),
+        ("scene", lambda t: t[0], r"scene must be \(B, C, H, W\)"),
+    ],
+)
+def test_wrong_channel_counts_and_ranks_are_rejected(kind, field, mutate, message):
+    model = tiny_model(kind)
+    batch = make_batch(model)
+    batch[field] = mutate(batch[field])
+    with pytest.raises(ValueError, match=message):
+        model(batch["scene"], batch["observed_maps"])
+
+
+def test_spatial_size_not_a_multiple_of_32_is_rejected(kind):
+    model = tiny_model(kind)
+    batch = make_batch(model, height=48, width=64)
+    with pytest.raises(ValueError, match="multiples of 32, got 48x64"):
+        model(batch["scene"], batch["observed_maps"])
+    with pytest.raises(ValueError, match="multiples of 32"):
+        model.predict(batch["scene"], batch["observed_maps"])
+
+
+def test_mismatched_scene_and_map_sizes_or_batches_are_rejected(kind):
+    model = tiny_model(kind)
+    batch = make_batch(model, batch=3)
+    with pytest.raises(ValueError, match="observed_maps are"):
+        model(batch["scene"], batch["observed_maps"][..., :32])
+    with pytest.raises(ValueError, match="scene batch 2 must be 1 or match observed_maps batch 3"):
+        model(batch["scene"][:2], batch["observed_maps"])
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_coordinates_are_rejected(kind, bad):
+    model = tiny_model(kind, "ind_longterm", use_cws=True)
+    batch = make_batch(model)
+    future, observed = batch["future"].clone(), batch["observed"].clone()
+    future[0, 3, 1] = bad
+    observed[1, 0, 0] = bad
+    with pytest.raises(ValueError, match="future contains NaN or inf"):
+        model(batch["scene"], batch["observed_maps"], future)
+    with pytest.raises(ValueError, match="observed contains NaN or inf"):
+        model.predict(batch["scene"], batch["observed_maps"], observed)
+
+
+def test_future_of_the_wrong_length_is_rejected(kind):
+    model = tiny_model(kind)
+    batch = make_batch(model)
+    with pytest.raises(ValueError, match=r"future must have shape \(2, 12, 2\), got \(2, 11, 2\)"):
+        model(batch["scene"], batch["observed_maps"], batch["future"][:, :11])
+
+
+def test_cws_without_observed_positions_is_rejected(kind):
+    model = tiny_model(kind, "ind_longterm", use_cws=True)
+    batch = make_batch(model)
+    with pytest.raises(ValueError, match="use_cws needs `observed`"):
+        model.predict(batch["scene"], batch["observed_maps"])
