@@ -9,12 +9,15 @@ variable ``PEFT_MOTION_DATA_ROOT`` overrides ``data.root``.
 import dataclasses
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from peft_motion.adaptation import METHODS as ADAPTATION_METHODS
+from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 from peft_motion.training.trainer import LR_SCHEDULES
 
 
@@ -35,11 +38,9 @@ __all__ = [
 ]
 
 DATA_ROOT_ENV = "PEFT_MOTION_DATA_ROOT"
-ADAPTATION_METHODS = ("mosa", "full", "encoder", "parallel", "norm", "bias", "head", "module")
 MODEL_TYPES = ("ynet", "ynet_mod")
 GROUP_ALIASES = {"S": "scene", "A": "agent", "F": "fusion"}
 """The paper's Y-Net-Mod table names encoder groups by letter: S(cene), A(gent motion), F(usion)."""
-KNOWN_GROUPS = ("scene", "agent", "fusion", "encoder")
 
 
 class ConfigError(ValueError):
@@ -179,17 +180,21 @@ def _build(cls, values: Any, path: Path, prefix: str, **extra):
         raise _fail(path, prefix, str(error)) from None
 
 
-def _normalise_groups(groups, path: Path, field_name: str) -> list[str]:
+def normalise_groups(groups, path: Path, field_name: str, model_type: str) -> list[str]:
+    """Group names from a list or an ``S+F``-style string, checked against the model's group presets."""
     if isinstance(groups, str):
         groups = groups.replace("+", ",").split(",")
     names = [GROUP_ALIASES.get(str(g).strip(), str(g).strip()) for g in groups]
-    unknown = [g for g in names if g not in KNOWN_GROUPS]
+    presets = GROUP_PATTERNS[model_type]
+    patterns = [re.escape(key).replace(re.escape("{N}"), r"\d+") for key in presets]
+    unknown = [g for g in names if not any(re.fullmatch(p, g) for p in patterns)]
     if unknown or not names:
-        raise _fail(path, field_name, f"unknown groups {unknown or groups}; valid: {list(KNOWN_GROUPS)} or S, A, F")
+        valid = sorted(presets) + (["S", "A", "F"] if model_type == "ynet_mod" else [])
+        raise _fail(path, field_name, f"unknown groups {unknown or groups} for {model_type}; valid: {valid}")
     return names
 
 
-def _methods(values: Any, path: Path) -> list[MethodSpec]:
+def _methods(values: Any, path: Path, model_type: str) -> list[MethodSpec]:
     if not isinstance(values, dict) or not values:
         raise _fail(path, "adapt.methods", "expected a non-empty mapping of name -> {learning_rate, ...}")
     specs = []
@@ -203,7 +208,7 @@ def _methods(values: Any, path: Path) -> list[MethodSpec]:
             raise _fail(path, where, "missing learning_rate (the paper sets one per method)")
         learning_rate = float(options.pop("learning_rate"))
         if "groups" in options:
-            options["groups"] = _normalise_groups(options["groups"], path, f"{where}.groups")
+            options["groups"] = normalise_groups(options["groups"], path, f"{where}.groups", model_type)
         specs.append(MethodSpec(name=str(name), method=method, learning_rate=learning_rate, options=options))
     return specs
 
@@ -235,14 +240,17 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     if unknown:
         raise ConfigError(f"{path}: unknown top-level keys {unknown}; valid: {sorted(known)}")
 
+    model = _build(ModelConfig, raw.get("model"), path, "model")
+    if model.type not in MODEL_TYPES:
+        raise _fail(path, "model.type", f"expected one of {list(MODEL_TYPES)}, got {model.type!r}")
     adapt_raw = dict(raw.get("adapt") or {})
-    methods = _methods(adapt_raw.pop("methods", None), path)
+    methods = _methods(adapt_raw.pop("methods", None), path, model.type)
     config = ExperimentConfig(
         name=str(raw.get("name") or path.stem),
         path=path,
         output_dir=Path(raw.get("output_dir") or Path("runs") / path.stem),
         data=_build(DataConfig, raw.get("data"), path, "data"),
-        model=_build(ModelConfig, raw.get("model"), path, "model"),
+        model=model,
         pretrain=_build(PretrainConfig, raw.get("pretrain"), path, "pretrain"),
         adapt=_build(AdaptConfig, adapt_raw, path, "adapt", methods=methods),
         evaluation=_build(EvaluationConfig, raw.get("evaluation"), path, "evaluation"),
@@ -250,11 +258,9 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     )
     _check_train(config.pretrain, path, "pretrain")
     _check_train(config.adapt, path, "adapt")
-    if config.model.type not in MODEL_TYPES:
-        raise _fail(path, "model.type", f"expected one of {list(MODEL_TYPES)}, got {config.model.type!r}")
     if config.data.mode not in ("scene", "crop"):
         raise _fail(path, "data.mode", f"expected 'scene' or 'crop', got {config.data.mode!r}")
-    if config.data.n_target_rule not in ("first", "seed"):
+    if config.data.n_target_rule not in ("first", "random"):
         raise _fail(path, "data.n_target_rule", f"expected 'first' or 'seed', got {config.data.n_target_rule!r}")
     if not config.adapt.n_target or min(config.adapt.n_target) < 1:
         raise _fail(path, "adapt.n_target", f"expected positive sample counts, got {config.adapt.n_target}")

@@ -1,0 +1,188 @@
+"""``peft-motion pretrain | adapt | evaluate | benchmark | demo``: the training commands of the CLI.
+
+Each command loads and validates an experiment YAML (``peft_motion.training.config``), builds its data,
+calls the library and prints where the results went. The heavy imports happen when a command runs.
+"""
+
+import argparse
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def add_training_commands(subparsers) -> None:
+    """Add the training commands to the ``peft-motion`` sub-command parsers."""
+    pretrain = subparsers.add_parser("pretrain", help="Pretrain the forecaster on the source domain.")
+    _add_config(pretrain)
+    pretrain.add_argument("--augment", action=argparse.BooleanOptionalAction, default=None,
+                          help="the paper's x8 rotation/flip augmentation (default: the config's)")
+    pretrain.add_argument("--epochs", type=int, default=None, help="override pretrain.epochs")
+    pretrain.set_defaults(handler=_pretrain)
+
+    adapt = subparsers.add_parser("adapt", help="Adapt the pretrained model to N_target target windows.")
+    _add_config(adapt)
+    adapt.add_argument("--method", required=True, help="a method of adapt.methods (e.g. mosa, full, encoder)")
+    adapt.add_argument("--r", type=int, default=None, help="MoSA rank (overrides the config)")
+    adapt.add_argument("--groups", default=None, help="module groups, e.g. agent or S+F (overrides the config)")
+    adapt.add_argument("--n-target", type=int, required=True, help="number of target training windows")
+    adapt.add_argument("--seed", type=int, default=1)
+    adapt.add_argument("--lr", type=float, default=None, help="learning rate (default: the method's in the config)")
+    adapt.add_argument("--checkpoint", type=Path, default=None, help="pretrained model folder (default: the config's)")
+    adapt.set_defaults(handler=_adapt)
+
+    evaluate = subparsers.add_parser("evaluate", help="Top-K ADE/FDE of a saved model or adapter.")
+    _add_config(evaluate)
+    evaluate.add_argument("--checkpoint", type=Path, required=True, help="a saved model or adapter folder")
+    evaluate.add_argument("--split", choices=("target_test", "target_val", "source_test"), default="target_test")
+    evaluate.add_argument("--seed", type=int, default=1)
+    evaluate.set_defaults(handler=_evaluate)
+
+    benchmark = subparsers.add_parser("benchmark", help="Methods x N_target x seeds -> results.jsonl and tables.")
+    _add_config(benchmark)
+    benchmark.add_argument("--no-resume", dest="resume", action="store_false", help="rerun runs already logged")
+    benchmark.set_defaults(handler=_benchmark)
+
+    demo = subparsers.add_parser("demo", help="The whole protocol on the embedded synthetic world (CPU-sized).")
+    demo.add_argument("--config", type=Path, default=Path("experiments/demo.yaml"), help="the demo experiment YAML")
+    demo.add_argument("--output-dir", type=Path, default=None, help="override output_dir")
+    demo.set_defaults(handler=_demo)
+
+
+def _reporting_config_errors(handler):
+    """Print a ``ConfigError`` as one line (exit status 2) instead of a traceback."""
+
+    @functools.wraps(handler)
+    def run(args) -> int:
+        from peft_motion.training.config import ConfigError
+
+        try:
+            return handler(args)
+        except ConfigError as error:
+            print(f"peft-motion {args.command}: error: {error}", file=sys.stderr)
+            return 2
+
+    return run
+
+
+def _add_config(parser) -> None:
+    parser.add_argument("config", type=Path, help="experiment YAML (see experiments/)")
+    parser.add_argument("--output-dir", type=Path, default=None, help="override output_dir")
+
+
+def _load(args, **overrides):
+    from peft_motion.training.config import load_experiment_config
+
+    config = load_experiment_config(args.config, overrides=overrides)
+    if args.output_dir is not None:
+        config.output_dir = args.output_dir
+    return config
+
+
+def _data(config):
+    from peft_motion.training.data import build_experiment_data
+    from peft_motion.training.experiment import model_config
+
+    return build_experiment_data(config, model_config(config))
+
+
+@_reporting_config_errors
+def _pretrain(args) -> int:
+    from peft_motion.training.experiment import pretrain
+
+    overrides = {key: value for key, value in (("augment", args.augment), ("epochs", args.epochs)) if value is not None}
+    config = _load(args, pretrain=overrides)
+    final = pretrain(config, _data(config))
+    print(f"Pretrained model: {final}")
+    return 0
+
+
+@_reporting_config_errors
+def _adapt(args) -> int:
+    from dataclasses import replace
+
+    from peft_motion.training.config import ConfigError, normalise_groups
+    from peft_motion.training.experiment import adapt, load_model, pretrained_checkpoint
+
+    config = _load(args)
+    spec = config.method(args.method)
+    options = dict(spec.options)
+    if args.r is not None:
+        options["r"] = args.r
+    if args.groups is not None:
+        options["groups"] = normalise_groups(args.groups, config.path, "--groups", config.model.type)
+    spec = replace(spec, options=options, learning_rate=args.lr or spec.learning_rate)
+    config.adapt.n_target = (args.n_target,)
+    pretrained = args.checkpoint or pretrained_checkpoint(config)
+    if not (Path(pretrained) / "config.json").is_file():
+        raise ConfigError(f"{pretrained}: no pretrained model there; run `peft-motion pretrain {args.config}` first")
+    load_model(config, pretrained)  # fails early when the checkpoint does not fit the model
+    data = _data(config)
+    run_dir = config.output_dir / "adapt" / spec.name / f"n{args.n_target}" / f"seed{args.seed}"
+    result = adapt(config, data, spec, args.n_target, args.seed, run_dir, Path(pretrained).resolve())
+    results = run_dir / "results.json"
+    results.write_text(json.dumps(result.record(), indent=2, sort_keys=True))
+    print(json.dumps(result.metrics, indent=2))
+    print(f"Adapted model: {result.model_dir}\nResults: {results}")
+    return 0
+
+
+@_reporting_config_errors
+def _evaluate(args) -> int:
+    from peft_motion.training.experiment import evaluate, evaluation_trainer, load_model
+
+    config = _load(args)
+    model = load_model(config, args.checkpoint)
+    data = _data(config)
+    dataset = getattr(data, args.split)
+    out_dir = config.output_dir / "evaluate" / args.checkpoint.name
+    trainer = evaluation_trainer(model, config, data.collator, out_dir, seed=args.seed)
+    metrics = evaluate(trainer, dataset, config.evaluation.num_rounds)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = out_dir / f"{args.split}.json"
+    results.write_text(json.dumps({"checkpoint": str(args.checkpoint), "split": args.split, **metrics}, indent=2))
+    print(json.dumps(metrics, indent=2))
+    print(f"Results: {results}")
+    return 0
+
+
+@_reporting_config_errors
+def _benchmark(args) -> int:
+    from peft_motion.training.protocol import run_benchmark
+
+    config = _load(args)
+    result = run_benchmark(config, resume=args.resume)
+    _print_benchmark(result)
+    return 0
+
+
+def _print_benchmark(result) -> None:
+    print(result.markdown)
+    print(f"Runs: {result.ran} ran, {result.skipped} already done")
+    print(f"Results: {result.results}\nTables: {result.table_md}, {result.table_csv}\nPretrained: {result.pretrained}")
+
+
+@_reporting_config_errors
+def _demo(args) -> int:
+    from peft_motion.training.protocol import plot_adaptation, run_benchmark
+
+    start = time.perf_counter()
+    config = _load(args)
+    data = _data(config)
+    result = run_benchmark(config, data)
+    n_target, seed = max(config.adapt.n_target), config.adapt.seeds[0]
+    plots = [
+        plot_adaptation(
+            config,
+            data,
+            config.output_dir / "runs" / spec.name / f"n{n_target}" / f"seed{seed}" / "model",
+            config.output_dir / "plots" / f"{spec.name}_n{n_target}.png",
+            label=f"{spec.name}, N={n_target}",
+        )
+        for spec in config.adapt.methods
+    ]
+    _print_benchmark(result)
+    print("Plots: " + ", ".join(str(p) for p in plots))
+    print(f"Demo wall time: {time.perf_counter() - start:.0f} s")
+    return 0

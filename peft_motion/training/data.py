@@ -1,0 +1,157 @@
+"""An experiment's datasets, built from its ``data`` config section through ``peft_motion.data``.
+
+Source domain: the windows matching ``data.source``, split train/val/test (the paper's 7:1:2, seeded).
+Target domain: the windows matching ``data.target``, with ``target_val`` and ``target_test`` windows set
+aside (seeded) and the rest as the pool the N_target training windows are taken from (the authors'
+"first N ids" rule, or a seeded subset). A selection is a mapping with ``scenes`` (ids or names),
+``exclude_scenes``, ``labels`` and ``speed`` (``[low, high)`` average speed, px/frame).
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
+
+
+__all__ = ["ExperimentData", "build_experiment_data", "ensure_synthetic_world"]
+
+_SELECTION_KEYS = {"scenes", "exclude_scenes", "labels", "speed"}
+
+
+@dataclass
+class ExperimentData:
+    """Datasets of one experiment; ``target_subset(n, seed)`` gives the N_target training set."""
+
+    config: ExperimentConfig
+    windows: object
+    scene_maps: object
+    source_train: object
+    source_val: object
+    source_test: object
+    target_pool: np.ndarray
+    target_val: object
+    target_test: object
+    collator: object
+
+    def dataset(self, indices, augment: bool = False):
+        from peft_motion.data.datasets import TrajectoryDataset
+
+        data = self.config.data
+        return TrajectoryDataset(
+            self.windows,
+            self.scene_maps,
+            indices=indices,
+            crop_size=data.crop_size if data.mode == "crop" else None,
+            augment=augment,
+        )
+
+    def target_ids(self, n_target: int, seed: int) -> np.ndarray:
+        from peft_motion.data.splits import select_n_target
+
+        rule = self.config.data.n_target_rule
+        return select_n_target(self.target_pool, n_target, rule=rule, seed=seed if rule == "random" else None)
+
+    def target_subset(self, n_target: int, seed: int):
+        return self.dataset(self.target_ids(n_target, seed))
+
+
+def ensure_synthetic_world(config: ExperimentConfig) -> Path:
+    """Generate the embedded synthetic world at the data root unless it is already there."""
+    from peft_motion.data.synthetic import write_world
+
+    root = config.data_root
+    if not (root / "annotations").is_dir():
+        write_world(root, seed=config.data.synthetic_seed or 0)
+    return root
+
+
+def _selection(windows, selection: dict, config: ExperimentConfig, name: str) -> np.ndarray:
+    unknown = sorted(set(selection) - _SELECTION_KEYS)
+    if unknown:
+        raise ConfigError(f"{config.path}: field 'data.{name}': unknown keys {unknown}; valid: {sorted(_SELECTION_KEYS)}")
+    mask = windows.filter(scenes=None, labels=selection.get("labels"))
+    scene_names = np.char.rpartition(windows.scene_id.astype(str), "_")[:, 0]
+
+    def in_scenes(scenes):
+        return np.isin(windows.scene_id, list(scenes)) | np.isin(scene_names, list(scenes))
+
+    if selection.get("scenes"):
+        mask &= in_scenes(selection["scenes"])
+    if selection.get("exclude_scenes"):
+        mask &= ~in_scenes(selection["exclude_scenes"])
+    if selection.get("speed"):
+        low, high = selection["speed"]
+        mask &= (windows.avg_speed >= low) & (windows.avg_speed < high)
+    ids = np.flatnonzero(mask)
+    if not len(ids):
+        raise ConfigError(f"{config.path}: field 'data.{name}': no windows match {selection} under {config.data_root}")
+    return ids
+
+
+def _load_windows(config: ExperimentConfig, obs_len: int, pred_len: int):
+    from peft_motion.data import sdd
+
+    data = config.data
+    if data.dataset not in ("sdd", "synthetic"):
+        raise ConfigError(f"{config.path}: field 'data.dataset': expected 'sdd' or 'synthetic', got {data.dataset!r}")
+    if data.dataset == "synthetic":
+        ensure_synthetic_world(config)
+    if not config.data_root.is_dir():
+        raise ConfigError(f"{config.path}: field 'data.root': data folder {config.data_root} not found")
+    horizon = sdd.LONG_TERM if data.horizon == "longterm" else sdd.SHORT_TERM
+    if horizon["obs_len"] != obs_len or horizon["window"] != obs_len + pred_len:
+        raise ConfigError(
+            f"{config.path}: data.horizon {data.horizon!r} gives {horizon['obs_len']} + "
+            f"{horizon['window'] - horizon['obs_len']} steps but the model expects {obs_len} + {pred_len}"
+        )
+    return sdd.load_windows(config.data_root, step=horizon["step"], window=horizon["window"], stride=horizon["stride"])
+
+
+def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentData:
+    """Load the windows and scene maps and cut the source/target splits; checks N_target fits."""
+    from peft_motion.data.datasets import TrajectoryCollator
+    from peft_motion.data.scenes import SceneMaps
+    from peft_motion.data.splits import random_split
+
+    data = config.data
+    windows = _load_windows(config, model_config.obs_len, model_config.pred_len)
+    source_ids = _selection(windows, data.source, config, "source")
+    target_ids = _selection(windows, data.target, config, "target")
+    overlap = np.intersect1d(source_ids, target_ids).size
+    if overlap:
+        raise ConfigError(f"{config.path}: data.source and data.target share {overlap} windows")
+    val_fraction, test_fraction = data.source_split[1], data.source_split[2]
+    source = random_split(source_ids, val=val_fraction, test=test_fraction, seed=data.split_seed)
+    if config.pretrain.max_train_windows:
+        source = source.with_train(source.train[: config.pretrain.max_train_windows])
+    target_test = data.target_test if data.target_test is not None else 0.2
+    try:
+        target = random_split(target_ids, val=data.target_val, test=target_test, seed=data.split_seed)
+    except ValueError as error:
+        raise ConfigError(f"{config.path}: fields 'data.target_val'/'data.target_test': {error}") from None
+    check_n_target(config, len(target.train))
+    test_ids = target.test
+    if config.evaluation.max_test_windows:
+        test_ids = test_ids[: config.evaluation.max_test_windows]
+    scene_ids = sorted(set(windows.scene_id[np.concatenate([source_ids, target_ids])].tolist()))
+    scene_maps = SceneMaps.sdd(config.data_root, scene_ids, resize_factor=model_config.resize_factor)
+    experiment = ExperimentData(
+        config=config,
+        windows=windows,
+        scene_maps=scene_maps,
+        source_train=None,
+        source_val=None,
+        source_test=None,
+        target_pool=target.train,
+        target_val=None,
+        target_test=None,
+        collator=TrajectoryCollator(model_config.heatmap_template_size),
+    )
+    experiment.source_train = experiment.dataset(source.train, augment=config.pretrain.augment)
+    experiment.source_val = experiment.dataset(source.val)
+    experiment.source_test = experiment.dataset(source.test)
+    experiment.target_val = experiment.dataset(target.val)
+    experiment.target_test = experiment.dataset(test_ids)
+    return experiment

@@ -1,0 +1,236 @@
+"""One experiment's building blocks: its model, pretraining, one adaptation run, evaluation on a test set.
+
+These are the steps the commands and the benchmark protocol compose; each takes the validated
+``ExperimentConfig`` and the experiment's datasets (``peft_motion.training.data.ExperimentData``).
+Models are saved with ``save_pretrained`` (a whole model, or only the adapter for PEFT methods) and
+loaded back with ``load_model``, which checks that a checkpoint fits the configured model first.
+"""
+
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from transformers import set_seed
+from transformers.trainer_utils import get_last_checkpoint
+
+from peft_motion.training.config import ConfigError, ExperimentConfig, MethodSpec, TrainConfig, check_checkpoint_fits
+from peft_motion.training.trainer import MotionTrainer, early_stopping, motion_training_arguments
+
+
+__all__ = ["AdaptationResult", "adapt", "evaluate", "load_model", "model_config", "new_model", "pretrain", "train"]
+
+
+def model_config(config: ExperimentConfig):
+    """The ``YNetConfig`` / ``YNetModConfig`` of the experiment (preset + overrides)."""
+    from peft_motion.models.ynet import YNetConfig, YNetModConfig
+
+    config_class = YNetModConfig if config.model.type == "ynet_mod" else YNetConfig
+    try:
+        return config_class.from_preset(config.model.preset, **config.model.overrides)
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"{config.path}: field 'model': {error}") from None
+
+
+def _model_class(config: ExperimentConfig):
+    from peft_motion.models.ynet import YNet, YNetMod
+
+    return YNetMod if config.model.type == "ynet_mod" else YNet
+
+
+def new_model(config: ExperimentConfig, seed: int = 1):
+    """A freshly initialised forecaster (seeded)."""
+    set_seed(seed)
+    return _model_class(config)(model_config(config))
+
+
+def load_model(config: ExperimentConfig, checkpoint: str | Path):
+    """A saved forecaster: a whole model folder, or a PEFT adapter folder on top of its base model."""
+    checkpoint = Path(checkpoint)
+    adapter_config = checkpoint / "adapter_config.json"
+    if adapter_config.is_file():
+        from peft import PeftModel
+
+        import peft_motion  # noqa: F401  (registers the MoSA / parallel PEFT methods)
+
+        base_path = json.loads(adapter_config.read_text()).get("base_model_name_or_path")
+        if not base_path or not (Path(base_path) / "config.json").is_file():
+            raise ConfigError(f"{checkpoint}: adapter's base model {base_path!r} is not a saved model folder")
+        return PeftModel.from_pretrained(load_model(config, base_path), checkpoint)
+    if not checkpoint.is_dir():
+        raise ConfigError(f"{checkpoint}: checkpoint folder not found")
+    check_checkpoint_fits(checkpoint, model_config(config))
+    try:
+        return _model_class(config).from_pretrained(checkpoint.resolve())
+    except (RuntimeError, ValueError, OSError) as error:
+        raise ConfigError(f"{checkpoint}: cannot load into {config.model.type}: {error}") from None
+
+
+def train(
+    model,
+    data_train,
+    data_val,
+    collator,
+    output_dir: Path,
+    settings: TrainConfig,
+    learning_rate: float,
+    config: ExperimentConfig,
+    seed: int,
+    resume: bool = True,
+) -> MotionTrainer:
+    """Train with selection on validation ADE and the configured schedule/early stop; resumes from its checkpoints."""
+    evaluation = config.evaluation
+    args = motion_training_arguments(
+        str(output_dir),
+        learning_rate=learning_rate,
+        num_train_epochs=settings.epochs,
+        max_steps=settings.max_steps,
+        batch_size=settings.batch_size,
+        seed=seed,
+        num_samples=evaluation.num_samples,
+        evaluate=data_val is not None,
+        show_progress=config.show_progress,
+    )
+    trainer = MotionTrainer(
+        model=model,
+        args=args,
+        train_dataset=data_train,
+        eval_dataset=data_val,
+        data_collator=collator,
+        num_samples=evaluation.num_samples,
+        num_rounds=evaluation.val_rounds,
+        lr_schedule=settings.lr_schedule,
+        lr_milestones=settings.lr_milestones,
+        lr_gamma=settings.lr_gamma,
+        callbacks=early_stopping(settings.early_stop) if data_val is not None else [],
+    )
+    last = get_last_checkpoint(str(output_dir)) if resume and output_dir.is_dir() else None
+    trainer.train(resume_from_checkpoint=last)
+    return trainer
+
+
+def evaluate(trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "test") -> dict[str, float]:
+    """Top-K metrics on ``dataset`` averaged over ``num_rounds`` sampling rounds (keys without the prefix)."""
+    trainer.num_rounds = num_rounds
+    metrics = trainer.evaluate(dataset, metric_key_prefix=prefix)
+    return {key.removeprefix(f"{prefix}_"): value for key, value in metrics.items() if key.startswith(f"{prefix}_min_")}
+
+
+def evaluation_trainer(model, config: ExperimentConfig, collator, output_dir: Path, seed: int = 1) -> MotionTrainer:
+    """A trainer used only to evaluate ``model`` (same sampling, batching and devices as training)."""
+    args = motion_training_arguments(
+        str(output_dir),
+        learning_rate=0.0,
+        num_train_epochs=1,
+        batch_size=config.adapt.batch_size,
+        seed=seed,
+        num_samples=config.evaluation.num_samples,
+        evaluate=False,
+        show_progress=config.show_progress,
+    )
+    return MotionTrainer(
+        model=model, args=args, data_collator=collator, num_samples=config.evaluation.num_samples
+    )
+
+
+def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, resume: bool = True) -> Path:
+    """Pretrain on the source domain and save the selected model; returns its folder (skips when present)."""
+    output_dir = Path(output_dir or config.output_dir / "pretrained")
+    final = output_dir / "model"
+    if (final / "config.json").is_file():
+        return final
+    settings = config.pretrain
+    trainer = train(
+        new_model(config, seed=config.data.split_seed),
+        data.source_train,
+        data.source_val,
+        data.collator,
+        output_dir,
+        settings,
+        settings.learning_rate,
+        config,
+        seed=config.data.split_seed,
+        resume=resume,
+    )
+    trainer.save_model(str(final))
+    return final
+
+
+def pretrained_checkpoint(config: ExperimentConfig) -> Path:
+    """The configured pretrained model, or the one ``pretrain`` writes."""
+    return Path(config.pretrain.checkpoint) if config.pretrain.checkpoint else config.output_dir / "pretrained" / "model"
+
+
+@dataclass
+class AdaptationResult:
+    """What one adaptation run leaves: its metrics on the target test set and where the model went."""
+
+    method: str
+    n_target: int
+    seed: int
+    metrics: dict
+    trainable: int
+    total: int
+    epochs: float
+    best_val_ade: float | None
+    wall_s: float
+    model_dir: str
+
+    def record(self) -> dict:
+        return dict(vars(self))
+
+
+def adapt(
+    config: ExperimentConfig,
+    data,
+    method: MethodSpec,
+    n_target: int,
+    seed: int,
+    run_dir: Path,
+    pretrained: Path | None = None,
+) -> AdaptationResult:
+    """Adapt the pretrained model to ``n_target`` target windows with ``method``, select on target
+    validation ADE, evaluate on the target test set, save the model, and remove the Trainer checkpoints."""
+    from peft_motion import prepare_for_adaptation
+
+    start = time.perf_counter()
+    set_seed(seed)
+    model = load_model(config, pretrained or pretrained_checkpoint(config))
+    model, summary = prepare_for_adaptation(model, method.method, **method.options)
+    trainer = train(
+        model,
+        data.target_subset(n_target, seed),
+        data.target_val,
+        data.collator,
+        run_dir,
+        config.adapt,
+        method.learning_rate,
+        config,
+        seed=seed,
+    )
+    metrics = evaluate(trainer, data.target_test, config.evaluation.num_rounds)
+    model_dir = run_dir / "model"
+    trainer.save_model(str(model_dir))
+    if trainer.is_world_process_zero():
+        for checkpoint in run_dir.glob("checkpoint-*"):
+            shutil.rmtree(checkpoint, ignore_errors=True)
+    return AdaptationResult(
+        method=method.name,
+        n_target=n_target,
+        seed=seed,
+        metrics=metrics,
+        trainable=int(summary.trainable),
+        total=int(summary.total),
+        epochs=float(trainer.state.epoch or 0.0),
+        best_val_ade=trainer.state.best_metric,
+        wall_s=round(time.perf_counter() - start, 2),
+        model_dir=str(model_dir),
+    )
+
+
+def generalization_error(config: ExperimentConfig, data, seed: int, work_dir: Path, pretrained: Path | None = None):
+    """Metrics of the pretrained model on the target test set (no adaptation)."""
+    model = load_model(config, pretrained or pretrained_checkpoint(config))
+    trainer = evaluation_trainer(model, config, data.collator, work_dir, seed=seed)
+    return evaluate(trainer, data.target_test, config.evaluation.num_rounds), sum(p.numel() for p in model.parameters())

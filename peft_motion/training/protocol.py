@@ -1,0 +1,130 @@
+"""The paper's few-shot protocol: methods × N_target × seeds from one pretrained model, resumable, tabulated.
+
+``run_benchmark`` pretrains (or loads) the source model, measures its generalization error on the target
+test set, adapts it with every configured method to every N_target with every seed, appends one JSON
+line per finished run to ``<output_dir>/results.jsonl`` (runs already there are skipped, so an
+interrupted benchmark resumes), and writes ``table.md`` / ``table.csv``. ``plot_adaptation`` draws a
+few target test scenes before and after one adaptation run. Under ``torchrun`` every process runs the
+loop (each Trainer spans all of them); only the main process writes.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from accelerate import PartialState
+from tqdm.auto import tqdm
+
+from peft_motion.training.config import ExperimentConfig
+from peft_motion.training.experiment import (
+    adapt,
+    generalization_error,
+    load_model,
+    model_config,
+    pretrain,
+    pretrained_checkpoint,
+)
+from peft_motion.training.results import GENERALIZATION, ResultsLog, run_id, write_tables
+
+
+__all__ = ["BenchmarkResult", "plan_runs", "plot_adaptation", "run_benchmark"]
+
+
+@dataclass
+class BenchmarkResult:
+    """Where a benchmark's outputs went, and its table as markdown."""
+
+    results: Path
+    table_md: Path
+    table_csv: Path
+    markdown: str
+    pretrained: Path
+    ran: int
+    skipped: int
+
+
+def plan_runs(config: ExperimentConfig) -> list[tuple[str, int, int]]:
+    """``(method, n_target, seed)`` of every run, the generalization error (``n_target = 0``) first."""
+    seeds = config.adapt.seeds
+    runs = [(GENERALIZATION, 0, seed) for seed in seeds]
+    runs += [(m.name, n, seed) for m in config.adapt.methods for n in config.adapt.n_target for seed in seeds]
+    return runs
+
+
+def _ensure_pretrained(config: ExperimentConfig, data) -> Path:
+    if config.pretrain.checkpoint:
+        return pretrained_checkpoint(config)
+    return pretrain(config, data)
+
+
+def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> BenchmarkResult:
+    """Run (or finish) the benchmark of ``config`` and write its tables."""
+    from peft_motion.training.data import build_experiment_data
+
+    state = PartialState()
+    data = data or build_experiment_data(config, model_config(config))
+    pretrained = _ensure_pretrained(config, data).resolve()
+    log = ResultsLog(config.output_dir / "results.jsonl")
+    done = log.load() if resume else {}
+    pending = [run for run in plan_runs(config) if run_id(*run) not in done]
+    progress = tqdm(
+        pending, desc=f"benchmark {config.name}", unit="run", disable=not config.show_progress or not state.is_main_process
+    )
+    for method, n_target, seed in progress:
+        progress.set_postfix_str(run_id(method, n_target, seed))
+        run_dir = config.output_dir / "runs" / method / f"n{n_target}" / f"seed{seed}"
+        if method == GENERALIZATION:
+            metrics, total = generalization_error(config, data, seed, run_dir, pretrained)
+            record = {"method": method, "n_target": 0, "seed": seed, "metrics": metrics, "trainable": 0, "total": total}
+        else:
+            record = adapt(config, data, config.method(method), n_target, seed, run_dir, pretrained).record()
+        if state.is_main_process:
+            log.append(record)
+        state.wait_for_everyone()
+    records = list(log.load().values())
+    paths = (None, None, "")
+    if state.is_main_process:
+        paths = write_tables(records, config.output_dir, methods=[m.name for m in config.adapt.methods])
+    state.wait_for_everyone()
+    table_md, table_csv, markdown = paths
+    return BenchmarkResult(
+        results=log.path,
+        table_md=table_md or config.output_dir / "table.md",
+        table_csv=table_csv or config.output_dir / "table.csv",
+        markdown=markdown,
+        pretrained=pretrained,
+        ran=len(pending),
+        skipped=len(done),
+    )
+
+
+def _predict(model, batch, num_samples: int, seed: int) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(seed)
+    model.eval()
+    return model.predict(
+        batch["scene"], batch["observed_maps"], observed=batch["observed"], num_goals=num_samples, generator=generator
+    ).trajectories
+
+
+def plot_adaptation(
+    config: ExperimentConfig, data, adapted_dir: Path, out_path: Path, label: str = "adapted", seed: int = 1
+) -> Path:
+    """PNG of ``evaluation.plot_scenes`` target test windows: pretrained vs adapted predictions."""
+    from peft_motion.viz import plot_before_after, save_figure
+
+    count = min(config.evaluation.plot_scenes, len(data.target_test))
+    batch = data.collator([data.target_test[i] for i in range(count)])
+    before = _predict(load_model(config, pretrained_checkpoint(config)), batch, config.evaluation.num_samples, seed)
+    after = _predict(load_model(config, adapted_dir), batch, config.evaluation.num_samples, seed)
+    samples = [
+        {
+            "scene": batch["scene"][i],
+            "observed": batch["observed"][i],
+            "future": batch["future"][i],
+            "before": before[i],
+            "after": after[i],
+            "label": f"window {int(batch['sample_id'][i])}",
+        }
+        for i in range(count)
+    ]
+    return save_figure(plot_before_after(samples, titles=("pretrained", label)), out_path)

@@ -1,0 +1,84 @@
+"""Plots of forecasts on their scene: observed past, ground-truth future and the K predicted futures.
+
+Matplotlib is imported only when a plot is made, and only its object API (``matplotlib.figure.Figure``),
+so nothing here opens a window or touches the global pyplot state; functions return the Figure/Axes
+and ``save_figure`` writes the PNG atomically.
+"""
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+__all__ = ["plot_before_after", "plot_forecast", "save_figure"]
+
+
+def _numpy(value) -> np.ndarray:
+    return value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
+
+
+def _scene_image(scene) -> np.ndarray:
+    """(C, H, W) semantic map -> (H, W) class index; (H, W, 3) images pass through."""
+    scene = _numpy(scene)
+    if scene.ndim == 3 and scene.shape[-1] not in (3, 4):
+        return scene.argmax(axis=0)
+    return scene
+
+
+def plot_forecast(ax, scene, observed, future, predictions, title: str | None = None):
+    """Draw one agent on ``ax``: scene, observed (T_obs, 2), future (T, 2), predictions (K, T, 2), all (x, y)."""
+    image = _scene_image(scene)
+    ax.imshow(image, cmap="tab10" if image.ndim == 2 else None, interpolation="nearest", alpha=0.6)
+    observed, future, predictions = _numpy(observed), _numpy(future), _numpy(predictions)
+    for k, trajectory in enumerate(predictions):
+        path = np.concatenate([observed[-1:], trajectory])
+        ax.plot(path[:, 0], path[:, 1], color="tab:orange", lw=0.8, alpha=0.6, label="predictions" if k == 0 else None)
+    ax.plot(observed[:, 0], observed[:, 1], "o-", color="tab:blue", ms=2, lw=1.5, label="observed")
+    truth = np.concatenate([observed[-1:], future])
+    ax.plot(truth[:, 0], truth[:, 1], "o-", color="tab:green", ms=2, lw=1.5, label="ground truth")
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=8)
+    return ax
+
+
+def plot_before_after(samples: Sequence[dict], titles: tuple[str, str] = ("pretrained", "adapted")):
+    """One row per sample, columns before/after adaptation.
+
+    Args:
+        samples: dicts with ``scene``, ``observed``, ``future``, ``before`` and ``after`` (K, T, 2) predictions,
+            optionally ``label`` (shown in the titles).
+        titles: column titles.
+
+    Returns:
+        ``matplotlib.figure.Figure``.
+    """
+    from matplotlib.figure import Figure
+
+    if not samples:
+        raise ValueError("plot_before_after: need at least one sample")
+    figure = Figure(figsize=(6, 3 * len(samples)), dpi=100)
+    axes = figure.subplots(len(samples), 2, squeeze=False)
+    for row, sample in enumerate(samples):
+        for column, key in enumerate(("before", "after")):
+            label = f" — {sample['label']}" if sample.get("label") else ""
+            plot_forecast(
+                axes[row, column], sample["scene"], sample["observed"], sample["future"], sample[key],
+                title=f"{titles[column]}{label}",
+            )
+    axes[0, 0].legend(loc="lower left", fontsize=6)
+    figure.tight_layout()
+    return figure
+
+
+def save_figure(figure, path: str | os.PathLike) -> Path:
+    """Write ``figure`` as PNG at ``path`` atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
+    figure.savefig(temporary, format="png")
+    os.replace(temporary, path)
+    return path

@@ -1,0 +1,51 @@
+"""Benchmark results log (append-only, resumable) and the paper-style tables."""
+
+import csv
+
+import pytest
+
+from peft_motion.training.results import GENERALIZATION, ResultsLog, run_id, summarize, write_tables
+
+
+def _record(method, n, seed, fde, trainable=7):
+    return {"method": method, "n_target": n, "seed": seed, "metrics": {"min_fde_20": fde, "min_ade_20": fde / 2},
+            "trainable": trainable}
+
+
+def test_log_appends_one_line_per_run_and_loads_by_run_id(tmp_path):
+    log = ResultsLog(tmp_path / "results.jsonl")
+    log.append(_record("mosa", 10, 1, 4.0))
+    log.append(_record("mosa", 10, 2, 6.0))
+    assert (tmp_path / "results.jsonl").read_text().count("\n") == 2
+    assert set(log.load()) == {run_id("mosa", 10, 1), run_id("mosa", 10, 2)}
+
+
+def test_torn_last_line_is_ignored_and_next_append_starts_a_fresh_line(tmp_path):
+    log = ResultsLog(tmp_path / "results.jsonl")
+    log.append(_record("full", 10, 1, 4.0))
+    with open(log.path, "a") as handle:
+        handle.write('{"method": "full", "n_tar')  # a crash mid-write
+    with pytest.warns(UserWarning, match="results.jsonl:2: skipping"):
+        assert list(log.load()) == [run_id("full", 10, 1)]
+    log.append(_record("full", 10, 2, 5.0))
+    with pytest.warns(UserWarning):
+        assert set(log.load()) == {run_id("full", 10, 1), run_id("full", 10, 2)}
+
+
+def test_summary_is_mean_and_population_std_over_seeds():
+    stats = summarize([_record("mosa", 10, 1, 4.0), _record("mosa", 10, 2, 6.0)], "min_fde_20")
+    assert stats[("mosa", 10)] == {"mean": 5.0, "std": 1.0, "runs": 2, "trainable": 7}
+
+
+def test_tables_have_generalization_row_params_and_every_n(tmp_path):
+    records = [_record(GENERALIZATION, 0, 1, 9.0, 0), _record(GENERALIZATION, 0, 2, 11.0, 0)]
+    records += [_record(m, n, s, 4.0 + s, 100 if m == "full" else 3) for m in ("full", "mosa") for n in (10, 20)
+                for s in (1, 2)]
+    md_path, csv_path, markdown = write_tables(records, tmp_path)
+    assert md_path.read_text() == markdown
+    assert "| generalization error (no adaptation) | 0 | 10.00 ± 1.00 | 10.00 ± 1.00 |" in markdown
+    assert "| full | 100 | 5.50 ± 0.50 | 5.50 ± 0.50 |" in markdown
+    assert "| mosa | 3 |" in markdown and "Top-20 FDE" in markdown and "Top-20 ADE" in markdown
+    rows = list(csv.DictReader(csv_path.open()))
+    assert {(r["method"], r["n_target"], r["metric"]) for r in rows} >= {("mosa", "20", "min_ade_20")}
+    assert float(next(r for r in rows if r["method"] == "full" and r["metric"] == "min_ade_20")["mean"]) == 2.75
