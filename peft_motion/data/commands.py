@@ -22,7 +22,9 @@ def add_data_commands(subparsers) -> None:
         parser.add_argument("--root", required=True, type=Path, help="dataset folder (see DATASETS.md)")
         parser.add_argument("--term", choices=("short", "long"), default="short", help="8+12 (short) or 5+30 (long)")
         parser.add_argument("--scenes", nargs="+", default=None, help="scene ids or names (default: all)")
-        parser.add_argument("--labels", nargs="+", default=None, help="agent classes (default: all)")
+        parser.add_argument(
+            "--labels", nargs="+", default=None, help="agent classes, e.g. Biker / bicycle (default: all)"
+        )
         parser.add_argument(
             "--cache-dir", default="auto", help="cache folder ('auto': $PEFT_MOTION_CACHE or ~/.cache)"
         )
@@ -41,8 +43,14 @@ def _prepare_windows(args: argparse.Namespace) -> int:
     reader = importlib.import_module(f"peft_motion.data.{args.dataset}")
     preset = dict(getattr(reader, "LONG_TERM" if args.term == "long" else "SHORT_TERM"))
     cache_dir = None if args.cache_dir in ("none", "") else args.cache_dir
+    label_keyword = "classes" if args.dataset == "ind" else "labels"  # inD calls its agent types classes
     windows = reader.load_windows(
-        args.root, scenes=args.scenes, labels=args.labels, cache_dir=cache_dir, show_progress=True, **preset
+        args.root,
+        scenes=args.scenes,
+        cache_dir=cache_dir,
+        show_progress=True,
+        **{label_keyword: args.labels},
+        **preset,
     )
     print(format_counts(windows.counts()))
     where = "no cache" if cache_dir is None else f"cache: {args.cache_dir}"
@@ -65,8 +73,10 @@ def _prepare_l5(args: argparse.Namespace) -> int:
 def _synth(args: argparse.Namespace) -> int:
     from peft_motion.data import synthetic
 
-    written = synthetic.write_world(args.out, seed=args.seed)
-    print(f"Synthetic world (seed {args.seed}) written to {written if written is not None else args.out}")
+    roots = synthetic.write_world(args.out, seed=args.seed)
+    print(f"Synthetic world (seed {args.seed}) written to {args.out}")
+    for name, root in roots.items():
+        print(f"  {name}: {root}  (peft-motion prepare {name} --root {root})")
     return 0
 
 

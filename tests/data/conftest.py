@@ -21,6 +21,12 @@ def shared_data_root() -> Path:
 
 
 @pytest.fixture
+def data_root() -> Path:
+    """The configured real-data root (may be absent: tests skip themselves)."""
+    return shared_data_root()
+
+
+@pytest.fixture
 def real_sdd_root() -> Path:
     root = shared_data_root() / "sdd"
     if not (root / "annotations").is_dir():
