@@ -19,7 +19,7 @@ demo: $(STAMP)
 	$(VENV)/bin/peft-motion demo --config experiments/demo.yaml
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --nbmake --nbmake-timeout=900 tests tutorials
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check peft_motion tests bench
