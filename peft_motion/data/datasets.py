@@ -140,10 +140,16 @@ class TrajectoryCollator:
         channels = {s["scene"].shape[0] for s in samples}
         if len(channels) != 1:
             raise ValueError(f"Samples mix scene channel counts {sorted(channels)}.")
-        scene = samples[0]["scene"].new_zeros((len(samples), channels.pop(), height, width))
-        for row, sample in enumerate(samples):
-            h, w = sample["scene"].shape[-2:]
-            scene[row, :, :h, :w] = sample["scene"]
+        first = samples[0]["scene"]
+        if all(s["scene"] is first for s in samples):  # a whole-scene batch: one map, copied once per row
+            scene = first.expand(len(samples), *first.shape).contiguous()
+        elif all(s["scene"].shape == first.shape for s in samples):
+            scene = torch.stack([s["scene"] for s in samples])
+        else:
+            scene = first.new_zeros((len(samples), channels.pop(), height, width))
+            for row, sample in enumerate(samples):
+                h, w = sample["scene"].shape[-2:]
+                scene[row, :, :h, :w] = sample["scene"]
         observed = torch.stack([s["observed"] for s in samples]).float()
         return {
             "scene": scene,
