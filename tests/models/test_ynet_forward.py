@@ -25,7 +25,8 @@ def test_loss_is_scaled_bce_of_both_decoders_against_gaussian_targets(kind):
     features = model.encode(batch["scene"], batch["observed_maps"])
     waypoint_maps = crop_heatmaps(distance_template(cfg.heatmap_template_size), batch["future"][:, [14, 29]], 64, 96)
     traj_input = [
-        torch.cat([f, F.avg_pool2d(waypoint_maps, 2**i) if i else waypoint_maps], dim=1) for i, f in enumerate(features)
+        torch.cat([f, F.avg_pool2d(waypoint_maps, 2**i) if i else waypoint_maps], dim=1)
+        for i, f in enumerate(features)
     ]
     traj_logits = model.traj_decoder(traj_input)
     expected = 1000 * (
@@ -63,18 +64,20 @@ def test_scene_of_batch_one_is_shared_by_all_agents(kind):
     "preset, overrides, k, n_waypoints",
     [
         ("sdd_shortterm", {}, 20, 1),
-        ("sdd_shortterm", dict(use_ttst=True, ttst_num_samples=500), 20, 1),
+        ("sdd_shortterm", {"use_ttst": True, "ttst_num_samples": 500}, 20, 1),
         ("ind_longterm", {}, 20, 2),
-        ("ind_longterm", dict(num_trajectories=2), 40, 2),
-        ("ind_longterm", dict(use_cws=True, num_trajectories=2), 40, 2),
-        ("ind_longterm", dict(use_ttst=True, use_cws=True, ttst_num_samples=500), 20, 2),
+        ("ind_longterm", {"num_trajectories": 2}, 40, 2),
+        ("ind_longterm", {"use_cws": True, "num_trajectories": 2}, 40, 2),
+        ("ind_longterm", {"use_ttst": True, "use_cws": True, "ttst_num_samples": 500}, 20, 2),
     ],
 )
 def test_predict_shapes_and_seeded_determinism(kind, preset, overrides, k, n_waypoints):
     model = tiny_model(kind, preset, **overrides)
     batch = make_batch(model, height=32, width=64)
     runs = [
-        model.predict(batch["scene"], batch["observed_maps"], batch["observed"], generator=torch.Generator().manual_seed(s))
+        model.predict(
+            batch["scene"], batch["observed_maps"], batch["observed"], generator=torch.Generator().manual_seed(s)
+        )
         for s in (7, 7, 8)
     ]
     pred = runs[0]
@@ -87,14 +90,18 @@ def test_predict_shapes_and_seeded_determinism(kind, preset, overrides, k, n_way
     assert torch.isfinite(pred.trajectories).all()
     assert torch.equal(runs[0].trajectories, runs[1].trajectories)
     assert not torch.equal(runs[0].waypoints, runs[2].waypoints)
-    inside = (pred.waypoints >= 0).all() and (pred.waypoints[..., 0] <= 63).all() and (pred.waypoints[..., 1] <= 31).all()
+    inside = (
+        (pred.waypoints >= 0).all() and (pred.waypoints[..., 0] <= 63).all() and (pred.waypoints[..., 1] <= 31).all()
+    )
     assert inside
 
 
 def test_predict_samples_distinct_goals_without_replacement(kind):
     model = tiny_model(kind)
     batch = make_batch(model, height=32, width=32)
-    goals = model.predict(batch["scene"], batch["observed_maps"], num_goals=30, generator=torch.Generator().manual_seed(0)).goals
+    goals = model.predict(
+        batch["scene"], batch["observed_maps"], num_goals=30, generator=torch.Generator().manual_seed(0)
+    ).goals
     assert goals.shape == (2, 30, 2)
     for agent in goals:
         assert len({tuple(g.tolist()) for g in agent}) == 30
@@ -104,7 +111,9 @@ def test_predict_samples_distinct_goals_without_replacement(kind):
 def test_predict_trajectory_is_the_softargmax_of_the_decoder_conditioned_on_the_sampled_goal():
     model = tiny_model("ynet")
     batch = make_batch(model, batch=1, height=32, width=32)
-    pred = model.predict(batch["scene"], batch["observed_maps"], num_goals=2, generator=torch.Generator().manual_seed(0))
+    pred = model.predict(
+        batch["scene"], batch["observed_maps"], num_goals=2, generator=torch.Generator().manual_seed(0)
+    )
     features = model.encode(batch["scene"], batch["observed_maps"])
     logits = model.decode_trajectories(features, pred.waypoints[:, 1])
     probabilities = torch.softmax(logits.flatten(-2), -1).view_as(logits)

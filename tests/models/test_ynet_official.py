@@ -46,10 +46,15 @@ def test_architecture_is_inferred_from_shapes(kind, preset):
 
 def test_infer_config_reads_full_size_channels():
     shapes = infer_config_kwargs(YNetMod(YNetModConfig.from_preset("sdd_longterm")).state_dict())
-    assert shapes == dict(
-        semantic_classes=6, obs_len=5, pred_len=30, num_waypoints=2, encoder_channels=[32, 32, 64, 64, 64],
-        decoder_channels=[64, 64, 64, 32, 32], n_fusion=2,
-    )
+    assert shapes == {
+        "semantic_classes": 6,
+        "obs_len": 5,
+        "pred_len": 30,
+        "num_waypoints": 2,
+        "encoder_channels": [32, 32, 64, 64, 64],
+        "decoder_channels": [64, 64, 64, 32, 32],
+        "n_fusion": 2,
+    }
 
 
 def test_clean_state_dict_unwraps_and_drops_segmentation():
@@ -100,8 +105,10 @@ def test_pickled_module_needs_the_explicit_opt_in(tmp_path):
     with pytest.warns(UserWarning, match="weights_only=False"):
         loaded = YNet.from_official_checkpoint(path, allow_pickle=True, preset="sdd_shortterm")
     batch = make_batch(model)
-    assert torch.equal(model(**{k: batch[k] for k in ("scene", "observed_maps")}).goal_logits,
-                       loaded(batch["scene"], batch["observed_maps"]).goal_logits)
+    assert torch.equal(
+        model(**{k: batch[k] for k in ("scene", "observed_maps")}).goal_logits,
+        loaded(batch["scene"], batch["observed_maps"]).goal_logits,
+    )
 
 
 def test_safetensors_checkpoint_loads(tmp_path):

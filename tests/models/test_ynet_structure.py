@@ -6,11 +6,10 @@ import tempfile
 import pytest
 import torch
 from transformers import AutoConfig, AutoModel
+from ynet_testing import PRESETS, make_batch, tiny_model
 
 from peft_motion import YNet, YNetConfig, YNetMod, YNetModConfig
 from peft_motion.models.ynet import YNET_PRESETS
-
-from ynet_testing import PRESETS, make_batch, tiny_model
 
 
 def _shapes(model):
@@ -39,10 +38,14 @@ def _decoder_reference(prefix, center_in, block_in, pred_len):
 
 ENCODER_REFERENCE = {
     "stages.0.0": (32, 14),
-    "stages.1.1": (32, 32), "stages.1.3": (32, 32),
-    "stages.2.1": (64, 32), "stages.2.3": (64, 64),
-    "stages.3.1": (64, 64), "stages.3.3": (64, 64),
-    "stages.4.1": (64, 64), "stages.4.3": (64, 64),
+    "stages.1.1": (32, 32),
+    "stages.1.3": (32, 32),
+    "stages.2.1": (64, 32),
+    "stages.2.3": (64, 64),
+    "stages.3.1": (64, 64),
+    "stages.3.3": (64, 64),
+    "stages.4.1": (64, 64),
+    "stages.4.3": (64, 64),
 }
 
 
@@ -143,7 +146,13 @@ def test_presets_carry_the_authors_yaml_values(preset, resize, obs, pred, waypoi
         cfg = config_cls.from_preset(preset)
         got = (cfg.resize_factor, cfg.obs_len, cfg.pred_len, cfg.waypoints, cfg.temperature, cfg.rel_threshold)
         assert got == (resize, obs, pred, waypoints, temperature, threshold)
-        assert (cfg.num_goals, cfg.use_ttst, cfg.use_cws, cfg.loss_scale, cfg.kernel_length) == (20, False, False, 1000, 31)
+        assert (cfg.num_goals, cfg.use_ttst, cfg.use_cws, cfg.loss_scale, cfg.kernel_length) == (
+            20,
+            False,
+            False,
+            1000,
+            31,
+        )
         assert cfg.heatmap_template_size == int(4200 * resize)
     assert YNetModConfig.from_preset(preset).n_fusion == 2
 
@@ -156,9 +165,9 @@ def test_unknown_preset_error_lists_the_valid_ones():
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (dict(waypoints=[12]), r"waypoints \[12\] must lie in \[0, pred_len=12\)"),
-        (dict(waypoints=[11, 3]), "increasing"),
-        (dict(encoder_channels=[32, 32, 64]), "5 entries"),
+        ({"waypoints": [12]}, r"waypoints \[12\] must lie in \[0, pred_len=12\)"),
+        ({"waypoints": [11, 3]}, "increasing"),
+        ({"encoder_channels": [32, 32, 64]}, "5 entries"),
     ],
 )
 def test_invalid_config_fields_are_rejected(overrides, message):
@@ -186,6 +195,10 @@ def test_auto_classes_build_every_preset(preset, kind):
     assert model.config.waypoints == config_cls.from_preset(preset).waypoints
 
 
+def _versionless(config):
+    return {k: v for k, v in config.to_dict().items() if k not in ("transformers_version", "_name_or_path")}
+
+
 def test_save_pretrained_round_trip_is_exact(kind):
     model = tiny_model(kind, "ind_longterm", seed=3)
     batch = make_batch(model)
@@ -193,8 +206,7 @@ def test_save_pretrained_round_trip_is_exact(kind):
         model.save_pretrained(folder)
         loaded = AutoModel.from_pretrained(folder)
     assert type(loaded) is type(model)
-    versionless = lambda cfg: {k: v for k, v in cfg.to_dict().items() if k not in ("transformers_version", "_name_or_path")}  # noqa: E731
-    assert versionless(loaded.config) == versionless(model.config)
+    assert _versionless(loaded.config) == _versionless(model.config)
     assert loaded.config.waypoints == [14, 29] and loaded.config.resize_factor == 0.33
     reference, state = model.state_dict(), loaded.state_dict()
     assert reference.keys() == state.keys()

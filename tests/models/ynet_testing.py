@@ -5,7 +5,7 @@ import torch
 from peft_motion import YNet, YNetConfig, YNetMod, YNetModConfig
 
 
-TINY_CHANNELS = dict(encoder_channels=[4, 4, 8, 8, 8], decoder_channels=[8, 8, 8, 4, 4])
+TINY_CHANNELS = {"encoder_channels": [4, 4, 8, 8, 8], "decoder_channels": [8, 8, 8, 4, 4]}
 PRESETS = ("sdd_shortterm", "sdd_longterm", "ind_shortterm", "ind_longterm")
 MODEL_CLASSES = {"ynet": (YNet, YNetConfig), "ynet_mod": (YNetMod, YNetModConfig)}
 
@@ -24,5 +24,9 @@ def make_batch(model, batch=2, height=64, width=96, seed=0):
     scene = torch.rand(batch, cfg.semantic_classes, height, width, generator=generator)
     observed = torch.rand(batch, cfg.obs_len, 2, generator=generator) * size
     future = torch.rand(batch, cfg.pred_len, 2, generator=generator) * size
-    return dict(scene=scene, observed_maps=model.distance_maps(observed, scene), observed=observed, future=future)
-
+    return {
+        "scene": scene,
+        "observed_maps": model.distance_maps(observed, scene),
+        "observed": observed,
+        "future": future,
+    }

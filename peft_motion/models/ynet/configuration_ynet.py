@@ -12,18 +12,38 @@ from transformers import PreTrainedConfig
 
 
 YNET_PRESETS: dict[str, dict[str, Any]] = {
-    "sdd_shortterm": dict(
-        resize_factor=0.25, obs_len=8, pred_len=12, waypoints=(11,), temperature=1.0, rel_threshold=0.01
-    ),
-    "sdd_longterm": dict(
-        resize_factor=0.25, obs_len=5, pred_len=30, waypoints=(14, 29), temperature=1.8, rel_threshold=0.002
-    ),
-    "ind_shortterm": dict(
-        resize_factor=0.33, obs_len=8, pred_len=12, waypoints=(11,), temperature=1.0, rel_threshold=0.002
-    ),
-    "ind_longterm": dict(
-        resize_factor=0.33, obs_len=5, pred_len=30, waypoints=(14, 29), temperature=1.8, rel_threshold=0.002
-    ),
+    "sdd_shortterm": {
+        "resize_factor": 0.25,
+        "obs_len": 8,
+        "pred_len": 12,
+        "waypoints": (11,),
+        "temperature": 1.0,
+        "rel_threshold": 0.01,
+    },
+    "sdd_longterm": {
+        "resize_factor": 0.25,
+        "obs_len": 5,
+        "pred_len": 30,
+        "waypoints": (14, 29),
+        "temperature": 1.8,
+        "rel_threshold": 0.002,
+    },
+    "ind_shortterm": {
+        "resize_factor": 0.33,
+        "obs_len": 8,
+        "pred_len": 12,
+        "waypoints": (11,),
+        "temperature": 1.0,
+        "rel_threshold": 0.002,
+    },
+    "ind_longterm": {
+        "resize_factor": 0.33,
+        "obs_len": 5,
+        "pred_len": 30,
+        "waypoints": (14, 29),
+        "temperature": 1.8,
+        "rel_threshold": 0.002,
+    },
 }
 
 

@@ -81,7 +81,8 @@ class YNetModEncoder(nn.Module):
     @staticmethod
     def _branch(in_channels: int, half: list[int], n_separate: int) -> nn.ModuleList:
         return nn.ModuleList(
-            [_first_stage(in_channels, half[0])] + [_down_stage(half[i - 1], half[i]) for i in range(1, n_separate + 1)]
+            [_first_stage(in_channels, half[0])]
+            + [_down_stage(half[i - 1], half[i]) for i in range(1, n_separate + 1)]
         )
 
     def forward(self, scene: Tensor, motion: Tensor) -> list[Tensor]:
@@ -316,7 +317,11 @@ class YNetPreTrainedModel(PreTrainedModel):
 
     @classmethod
     def from_official_checkpoint(
-        cls, path_or_state_dict, config: YNetConfig | None = None, allow_pickle: bool = False, preset: str | None = None
+        cls,
+        path_or_state_dict,
+        config: YNetConfig | None = None,
+        allow_pickle: bool = False,
+        preset: str | None = None,
     ):
         """Build the model from a checkpoint saved by the authors' code (a path, a state dict or a module).
 

@@ -46,8 +46,7 @@ def clean_official_state_dict(state_dict: Mapping[str, Any]) -> dict[str, Tensor
         if not isinstance(value, Tensor):
             continue
         for prefix in _KEY_PREFIXES:
-            if key.startswith(prefix):
-                key = key[len(prefix) :]
+            key = key.removeprefix(prefix)
         if _SEGMENTATION_MARK not in key:
             cleaned[key] = value
     return cleaned
@@ -84,7 +83,9 @@ def read_official_checkpoint(path_or_state_dict, allow_pickle: bool = False) -> 
     if isinstance(source, nn.Module):
         source = source.state_dict()
     if not isinstance(source, Mapping):
-        raise TypeError(f"official checkpoint must be a path, a state dict or an nn.Module, got {type(source).__name__}")
+        raise TypeError(
+            f"official checkpoint must be a path, a state dict or an nn.Module, got {type(source).__name__}"
+        )
     return clean_official_state_dict(source)
 
 
@@ -184,7 +185,9 @@ def load_official_checkpoint(
     if model_cls is YNetPreTrainedModel:
         model_cls = YNetMod if modular else YNet
     if modular != (model_cls is YNetMod):
-        found, right = ("Y-Net-Mod (encoder.scene_stages.*)", "YNetMod") if modular else ("Y-Net (encoder.stages.*)", "YNet")
+        found, right = (
+            ("Y-Net-Mod (encoder.scene_stages.*)", "YNetMod") if modular else ("Y-Net (encoder.stages.*)", "YNet")
+        )
         raise ValueError(
             f"{model_cls.__name__}.from_official_checkpoint: the checkpoint is a {found}; "
             f"use {right}.from_official_checkpoint"

@@ -168,7 +168,7 @@ def cws_waypoints(
         (B, K, n_wp, 2): the intermediate waypoints followed by the goal. The first trajectory per goal takes the
         expectation of the conditioned map, the others a sample (pixels below 5% of the max dropped).
     """
-    batch, num_samples, _ = goals.shape
+    _batch, num_samples, _ = goals.shape
     height, width = waypoint_probabilities.shape[-2:]
     trajectory_index = torch.arange(num_samples, device=goals.device) // num_goals
     first = (trajectory_index == 0)[None, :, None]
@@ -179,7 +179,9 @@ def cws_waypoints(
         mean = current + direction / (step + 2)
         kernel = cws_gaussian(mean, direction, factor, ratio, rot, height, width)
         conditioned = waypoint_probabilities[:, step, None] * kernel
-        conditioned = conditioned / conditioned.sum(dim=(-2, -1), keepdim=True).clamp_min(torch.finfo(goals.dtype).tiny)
+        conditioned = conditioned / conditioned.sum(dim=(-2, -1), keepdim=True).clamp_min(
+            torch.finfo(goals.dtype).tiny
+        )
         expected = expected_position(conditioned)
         sampled = sample_positions(
             conditioned, 1, rel_threshold=_CWS_SAMPLE_REL_THRESHOLD, generator=generator
