@@ -154,11 +154,11 @@ def read_tracks_meta(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     unknown = np.flatnonzero(~np.isin(classes, CLASSES))
     if unknown.size:
         line = unknown[0] + 2
-        raise ValueError(f"{path}, line {line}: unknown class {classes[unknown[0]]!r}; expected one of {CLASSES}")
+        raise ValueError(f"{path}, line {line}: unknown class {str(classes[unknown[0]])!r}; expected one of {CLASSES}")
     numeric = np.char.isdigit(track_text)
     if not numeric.all():
         line = np.flatnonzero(~numeric)[0]
-        raise ValueError(f"{path}, line {line + 2}, column trackId: expected an integer, got {track_text[line]!r}")
+        raise ValueError(f"{path}, line {line + 2}, column trackId: expected an integer, got {str(track_text[line])!r}")
     return track_text.astype(np.int64), classes
 
 
