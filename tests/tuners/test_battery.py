@@ -73,6 +73,7 @@ def reloaded(tmp_path_factory):
         expected[case.name] = output_of(model, case.inputs()).detach()
     script = (
         "import sys, torch\n"
+        "torch.set_num_threads(1)\n"
         "import peft_motion\n"
         "from peft import PeftModel\n"
         "from cases import CASES_BY_NAME, output_of\n"
