@@ -117,7 +117,7 @@ PEDESTRIAN = MotionStyle(
 )
 BIKER = MotionStyle(
     "Biker", "bicycle", "road", speed=4.0, speed_std=0.8, valid_classes=_RIDEABLE, radius=0.5, box=(1.0, 1.0),
-    spawn_rate=0.2, min_edges=4, relaxation_time=1.0, repulsion=3.0, repulsion_range=0.5, anisotropy=0.2, noise=0.1,
+    spawn_rate=0.3, min_edges=4, relaxation_time=1.0, repulsion=3.0, repulsion_range=0.5, anisotropy=0.2, noise=0.1,
     reach=2.0,
 )
 SKATER = MotionStyle(
@@ -285,7 +285,8 @@ def _waypoints(layout: Layout, route: list[int], offset: float) -> np.ndarray:
     direction = np.diff(points, axis=0)
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     normal = np.stack([-direction[:, 1], direction[:, 0]], axis=1)  # right of travel, image axes (y down)
-    turns = np.flatnonzero(np.abs(np.cross(direction[:-1], direction[1:])) > 0.5) + 1
+    cross = direction[:-1, 0] * direction[1:, 1] - direction[:-1, 1] * direction[1:, 0]
+    turns = np.flatnonzero(np.abs(cross) > 0.5) + 1
     corners = points[turns] + offset * (normal[turns - 1] + normal[turns])
     start = points[0] + offset * normal[0]
     end = points[-1] + offset * normal[-1]
