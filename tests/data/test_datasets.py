@@ -95,13 +95,14 @@ def test_crop_mode_centres_the_last_observed_position(world):
     assert tuple(batch["observed_maps"].shape) == (4, 8, 64, 64)
 
 
-def test_augmentation_gives_eight_views_each_on_its_own_scene(world):
+@pytest.mark.parametrize("crop_size", [None, 64], ids=["whole-scene", "crop"])
+def test_augmentation_gives_eight_views_each_on_its_own_scene(world, crop_size):
     windows, maps = world
     # two scenes whose class layouts differ: each augmented sample must still see its own scene's classes
     ids = [int(np.flatnonzero(windows.scene_id == s)[0]) for s in ("alpha_0", "beta_1")]
     maps._maps["beta_1"] = SceneMap(torch.flip(maps["beta_1"].tensor, dims=(0,)), 0.25, (300, 420))
-    plain = TrajectoryDataset(windows, maps, indices=ids)
-    augmented = TrajectoryDataset(windows, maps, indices=ids, augment=True)
+    plain = TrajectoryDataset(windows, maps, indices=ids, crop_size=crop_size)
+    augmented = TrajectoryDataset(windows, maps, indices=ids, augment=True, crop_size=crop_size)
     assert len(augmented) == 16
     for i, window_id in enumerate(ids):
         base = plain[i]
@@ -151,3 +152,17 @@ def test_bad_dataset_arguments_are_clear_errors(world):
         TrajectoryDataset(windows, maps, indices=[len(windows)])
     with pytest.raises(IndexError, match="out of range"):
         TrajectoryDataset(windows, maps, indices=[0])[1]
+
+
+@pytest.mark.real_data
+def test_real_sdd_batches_put_every_observed_point_on_the_scene(real_sdd_root):
+    windows = load_windows(real_sdd_root, scenes=["deathCircle_2", "quad_0"], cache_dir=None)
+    dataset = TrajectoryDataset(windows, SceneMaps.sdd(real_sdd_root, windows.scene_id))
+    batch = dataset.collate_fn([dataset[i] for i in range(0, len(dataset), 5)])
+    height, width = batch["scene"].shape[-2:]
+    points = torch.cat([batch["observed"], batch["future"]], dim=1).round().long()
+    assert (points >= 0).all() and (points[..., 0] < width).all() and (points[..., 1] < height).all()
+    rows = torch.arange(len(points))[:, None]
+    classes = batch["scene"][rows, :, points[..., 1], points[..., 0]]  # (B, T, C)
+    torch.testing.assert_close(classes.sum(-1), torch.ones(classes.shape[:2]))  # inside the mask, one class each
+    assert batch["observed_maps"][rows, torch.arange(8), points[:, :8, 1], points[:, :8, 0]].abs().max() == 0
