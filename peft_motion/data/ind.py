@@ -41,6 +41,7 @@ __all__ = [
     "read_tracks",
     "read_tracks_meta",
     "scene_backgrounds",
+    "scene_masks",
     "split_track_id",
 ]
 
@@ -108,8 +109,10 @@ def find_recordings(root: str | os.PathLike) -> dict[str, Path]:
 
 def _require(path: Path) -> Path:
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: missing; an inD recording needs XX_tracks.csv, XX_tracksMeta.csv, "
-                                "XX_recordingMeta.csv and XX_background.png side by side")
+        raise FileNotFoundError(
+            f"{path}: missing; an inD recording needs XX_tracks.csv, XX_tracksMeta.csv, "
+            "XX_recordingMeta.csv and XX_background.png side by side"
+        )
     return path
 
 
@@ -158,7 +161,9 @@ def read_tracks_meta(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     numeric = np.char.isdigit(track_text)
     if not numeric.all():
         line = np.flatnonzero(~numeric)[0]
-        raise ValueError(f"{path}, line {line + 2}, column trackId: expected an integer, got {str(track_text[line])!r}")
+        raise ValueError(
+            f"{path}, line {line + 2}, column trackId: expected an integer, got {str(track_text[line])!r}"
+        )
     return track_text.astype(np.int64), classes
 
 
@@ -315,8 +320,14 @@ def load_windows(
             raise ValueError(f"Unknown inD scene(s) {sorted(scenes - known)}; expected some of {sorted(known)}")
         selected = [r for r in selected if location_of_recording(int(r)).scene in scenes]
     cache = resolve_cache_dir(cache_dir)
-    settings = {"reader": "ind", "step": step, "window": window, "stride": stride, "scale": scale,
-                "split_gaps": split_gaps}
+    settings = {
+        "reader": "ind",
+        "step": step,
+        "window": window,
+        "stride": stride,
+        "scale": scale,
+        "split_gaps": split_gaps,
+    }
     class_codes = None if classes is None else [CLASSES.index(name) for name in classes]
 
     parts = []
@@ -371,3 +382,17 @@ def scene_backgrounds(root: str | os.PathLike) -> dict[str, Path]:
         if scene not in backgrounds:
             backgrounds[scene] = _require(folder / f"{recording}_background.png")
     return backgrounds
+
+
+def scene_masks(root: str | os.PathLike) -> dict[str, Path]:
+    """Authors' scene → semantic mask ``<scene>_mask.png`` (Y-Net's naming) found in ``root/masks``.
+
+    Real inD ships no masks (the authors segment the backgrounds); the synthetic world writes them.
+    """
+    folder = Path(root) / "masks"
+    known = {location.scene for location in LOCATIONS}
+    return {
+        path.name[: -len("_mask.png")]: path
+        for path in sorted(folder.glob("scene*_mask.png"))
+        if path.name[: -len("_mask.png")] in known
+    }

@@ -69,7 +69,12 @@ AGENT_DTYPE = np.dtype(
 TL_FACE_DTYPE = np.dtype(
     [("face_id", "<U16"), ("traffic_light_id", "<U16"), ("traffic_light_face_status", np.float32, (3,))]
 )
-_ARRAY_DTYPES = {"scenes": SCENE_DTYPE, "frames": FRAME_DTYPE, "agents": AGENT_DTYPE, "traffic_light_faces": TL_FACE_DTYPE}
+_ARRAY_DTYPES = {
+    "scenes": SCENE_DTYPE,
+    "frames": FRAME_DTYPE,
+    "agents": AGENT_DTYPE,
+    "traffic_light_faces": TL_FACE_DTYPE,
+}
 
 # Ego box (length, width) in metres: l5kit's EGO_EXTENT_LENGTH / EGO_EXTENT_WIDTH (a Ford Fusion).
 EGO_EXTENT = (4.87, 1.85)
@@ -265,7 +270,9 @@ class L5RasterDataset(Dataset):
         intervals = self.data.frame_intervals()
         scenes = np.arange(len(intervals)) if scene_indices is None else np.asarray(scene_indices, dtype=np.int64)
         if scenes.size and (scenes.min() < 0 or scenes.max() >= len(intervals)):
-            raise IndexError(f"{self.data.path}: scene_indices must be in [0, {len(intervals)}), got {scenes.tolist()}")
+            raise IndexError(
+                f"{self.data.path}: scene_indices must be in [0, {len(intervals)}), got {scenes.tolist()}"
+            )
         if route is not None:
             scenes = scenes[scene_route_labels(self.data.path)[scenes] == route]
         lengths = intervals[scenes, 1] - intervals[scenes, 0]

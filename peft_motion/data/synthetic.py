@@ -112,25 +112,78 @@ class MotionStyle:
 _WALKABLE = (SemanticClass.PAVEMENT, SemanticClass.GRASS)
 _RIDEABLE = (SemanticClass.ROAD, SemanticClass.PAVEMENT)
 PEDESTRIAN = MotionStyle(
-    "Pedestrian", "pedestrian", "pavement", speed=1.25, speed_std=0.25, valid_classes=_WALKABLE, radius=0.3,
-    box=(0.7, 0.7), spawn_rate=0.3, min_edges=2,
+    "Pedestrian",
+    "pedestrian",
+    "pavement",
+    speed=1.25,
+    speed_std=0.25,
+    valid_classes=_WALKABLE,
+    radius=0.3,
+    box=(0.7, 0.7),
+    spawn_rate=0.3,
+    min_edges=2,
 )
 BIKER = MotionStyle(
-    "Biker", "bicycle", "road", speed=4.0, speed_std=0.8, valid_classes=_RIDEABLE, radius=0.5, box=(1.0, 1.0),
-    spawn_rate=0.3, min_edges=4, relaxation_time=1.0, repulsion=3.0, repulsion_range=0.5, anisotropy=0.2, noise=0.1,
+    "Biker",
+    "bicycle",
+    "road",
+    speed=4.0,
+    speed_std=0.8,
+    valid_classes=_RIDEABLE,
+    radius=0.5,
+    box=(1.0, 1.0),
+    spawn_rate=0.3,
+    min_edges=4,
+    relaxation_time=1.0,
+    repulsion=3.0,
+    repulsion_range=0.5,
+    anisotropy=0.2,
+    noise=0.1,
     reach=2.0,
 )
 SKATER = MotionStyle(
-    "Skater", None, "pavement", speed=2.5, speed_std=0.5, valid_classes=_RIDEABLE, radius=0.4, box=(0.8, 0.8),
-    spawn_rate=0.02, min_edges=3, relaxation_time=0.8, noise=0.15, reach=1.5,
+    "Skater",
+    None,
+    "pavement",
+    speed=2.5,
+    speed_std=0.5,
+    valid_classes=_RIDEABLE,
+    radius=0.4,
+    box=(0.8, 0.8),
+    spawn_rate=0.02,
+    min_edges=3,
+    relaxation_time=0.8,
+    noise=0.15,
+    reach=1.5,
 )
 CAR = MotionStyle(
-    "Car", "car", "road", speed=6.0, speed_std=1.0, valid_classes=_RIDEABLE, radius=1.2, box=(2.2, 2.2),
-    vehicle_size=(1.8, 4.4), spawn_rate=0.02, min_edges=2, relaxation_time=1.5, repulsion=4.0, repulsion_range=1.0,
-    anisotropy=0.1, noise=0.05, lane_jitter=0.1, reach=3.0,
+    "Car",
+    "car",
+    "road",
+    speed=6.0,
+    speed_std=1.0,
+    valid_classes=_RIDEABLE,
+    radius=1.2,
+    box=(2.2, 2.2),
+    vehicle_size=(1.8, 4.4),
+    spawn_rate=0.02,
+    min_edges=2,
+    relaxation_time=1.5,
+    repulsion=4.0,
+    repulsion_range=1.0,
+    anisotropy=0.1,
+    noise=0.05,
+    lane_jitter=0.1,
+    reach=3.0,
 )
 BUS = replace(
-    CAR, label="Bus", ind_class="truck_bus", speed=5.0, radius=1.6, box=(3.0, 3.0), vehicle_size=(2.5, 11.0),
+    CAR,
+    label="Bus",
+    ind_class="truck_bus",
+    speed=5.0,
+    radius=1.6,
+    box=(3.0, 3.0),
+    vehicle_size=(2.5, 11.0),
     spawn_rate=0.005,
 )
 DEFAULT_STYLES = (PEDESTRIAN, BIKER, SKATER, CAR, BUS)
@@ -212,8 +265,12 @@ def generate_layout(config: LayoutConfig, rng: np.random.Generator) -> Layout:
     mask[pavement] = SemanticClass.PAVEMENT
 
     # Blocks between corridors: a building in some, trees on the remaining grass.
-    bounds_x = np.concatenate([[0.0], np.repeat(xs, 2) + np.tile([-half_corridor, half_corridor], len(xs)), [width * mpp]])
-    bounds_y = np.concatenate([[0.0], np.repeat(ys, 2) + np.tile([-half_corridor, half_corridor], len(ys)), [height * mpp]])
+    bounds_x = np.concatenate(
+        [[0.0], np.repeat(xs, 2) + np.tile([-half_corridor, half_corridor], len(xs)), [width * mpp]]
+    )
+    bounds_y = np.concatenate(
+        [[0.0], np.repeat(ys, 2) + np.tile([-half_corridor, half_corridor], len(ys)), [height * mpp]]
+    )
     for x0, x1 in bounds_x.reshape(-1, 2):
         for y0, y1 in bounds_y.reshape(-1, 2):
             margin = 1.5
@@ -331,7 +388,9 @@ def simulate(
         count = rng.poisson(style.spawn_rate * (warmup + duration))
         for step in rng.integers(0, total_steps - 1, count):
             side = 1.0 if style.network == "road" or rng.random() < 0.5 else -1.0
-            lane = layout.road_width / 4 if style.network == "road" else (layout.road_width + layout.pavement_width) / 2
+            lane = (
+                layout.road_width / 4 if style.network == "road" else (layout.road_width + layout.pavement_width) / 2
+            )
             offset = side * (lane + rng.normal(0, style.lane_jitter))
             waypoints = _waypoints(layout, _route(layout, style.min_edges, rng), offset)
             speed = max(0.3 * style.speed, rng.normal(style.speed, style.speed_std))
@@ -407,9 +466,11 @@ def simulate(
             away = diff / dist[..., None]
             cos_phi = -(away * e[:, None, :]).sum(axis=2)
             weight = anisotropy[ids, None] + (1 - anisotropy[ids, None]) * (1 + cos_phi) / 2
-            magnitude = strength[ids, None] * np.exp(
-                (radius[ids, None] + radius[None, ids] - dist) / reach_social[ids, None]
-            ) * weight
+            magnitude = (
+                strength[ids, None]
+                * np.exp((radius[ids, None] + radius[None, ids] - dist) / reach_social[ids, None])
+                * weight
+            )
             magnitude[dist > 8.0] = 0.0
             np.fill_diagonal(magnitude, 0.0)
             force += (magnitude[..., None] * away).sum(axis=1)
@@ -606,8 +667,15 @@ def _row_derivative(values: np.ndarray, track: np.ndarray, fps: float) -> np.nda
 
 
 def _write_ind_recording(
-    data_dir: Path, recording: str, location, background: np.ndarray, layout: Layout, simulation: Simulation,
-    styles, fps: float, duration: float,
+    data_dir: Path,
+    recording: str,
+    location,
+    background: np.ndarray,
+    layout: Layout,
+    simulation: Simulation,
+    styles,
+    fps: float,
+    duration: float,
 ):
     num_frames = round(duration * fps)
     in_ind = np.array([s.ind_class is not None for s in styles])[simulation.style_index]
@@ -630,16 +698,30 @@ def _write_ind_recording(
     lifetime = frame - np.repeat(frame[first_row], np.diff(np.r_[first_row, len(track)]))
     rec = int(recording)
     tracks = [
-        np.full(len(track), rec), track, frame, lifetime, *xy.T, np.degrees(heading) % 360.0, *vehicle.T,
-        *velocity.T, *acceleration.T, *lon_lat(velocity), *lon_lat(acceleration),
+        np.full(len(track), rec),
+        track,
+        frame,
+        lifetime,
+        *xy.T,
+        np.degrees(heading) % 360.0,
+        *vehicle.T,
+        *velocity.T,
+        *acceleration.T,
+        *lon_lat(velocity),
+        *lon_lat(acceleration),
     ]
     _write_rows(data_dir / f"{recording}_tracks.csv", _IND_TRACK_COLUMNS, tracks, ",".join(["%d"] * 4 + ["%.5f"] * 13))
 
     last_row = np.r_[first_row[1:] - 1, len(track) - 1]
     classes = np.array([str(s.ind_class) for s in styles], dtype=object)[style[first_row]]
     meta = [
-        np.full(len(first_row), rec), track[first_row], frame[first_row], frame[last_row],
-        last_row - first_row + 1, *vehicle[first_row].T, classes,
+        np.full(len(first_row), rec),
+        track[first_row],
+        frame[first_row],
+        frame[last_row],
+        last_row - first_row + 1,
+        *vehicle[first_row].T,
+        classes,
     ]
     _write_rows(data_dir / f"{recording}_tracksMeta.csv", _IND_META_COLUMNS, meta, "%d,%d,%d,%d,%d,%.5f,%.5f,%s")
 
@@ -659,7 +741,8 @@ def write_world(out: str | os.PathLike, seed: int = 0, config: WorldConfig | Non
 
     Writes ``out/sdd/annotations/<scene>/video<N>/{annotations.txt,reference.jpg}``, ``out/sdd/masks/
     <scene>_<N>_mask.png`` and ``out/sdd/estimated_scales.yaml`` (SDD layout), ``out/ind/data/XX_{tracks,
-    tracksMeta,recordingMeta}.csv`` and ``XX_background.png`` (inD layout), and ``out/world.json`` (seed, config
+    tracksMeta,recordingMeta}.csv`` and ``XX_background.png`` (inD layout) with ``out/ind/masks/<scene>_mask.png``
+    (Y-Net's ``{scene}_mask.png`` naming; real inD has no masks), and ``out/world.json`` (seed, config
     and the number of tracks per style). The same ``seed`` and ``config`` give byte-identical files.
     Returns the SDD and inD roots, for ``sdd.load_windows`` and ``ind.load_windows``.
     """
@@ -687,8 +770,10 @@ def write_world(out: str | os.PathLike, seed: int = 0, config: WorldConfig | Non
             summary[f"sdd/{scene}_{video}"] = counts(per_style)
             scales.setdefault(scene, {})[f"video{video}"] = {"scale": layout.meters_per_pixel, "certainty": 1.0}
     scales_text = "".join(
-        f"{scene}:\n" + "".join(f"   {v}:\n      scale: {s['scale']}\n      certainty: {s['certainty']}\n"
-                                for v, s in videos.items())
+        f"{scene}:\n"
+        + "".join(
+            f"   {v}:\n      scale: {s['scale']}\n      certainty: {s['certainty']}\n" for v, s in videos.items()
+        )
         for scene, videos in scales.items()
     )
     atomic_write(sdd_root / "estimated_scales.yaml", lambda handle: handle.write(scales_text.encode()))
@@ -700,11 +785,19 @@ def write_world(out: str | os.PathLike, seed: int = 0, config: WorldConfig | Non
             layout_config = replace(config.ind_layout, meters_per_pixel=location.ortho_px_to_meter * 12)
             layout = generate_layout(layout_config, _rng(seed, "ind", location.scene, "layout"))
             ind_layouts[location.scene] = (layout, render_reference(layout, _rng(seed, "ind", location.scene)))
+            _write_image(ind_root / "masks" / f"{location.scene}_mask.png", layout.mask)
         layout, background = ind_layouts[location.scene]
         rng = _rng(seed, "ind", recording)
         simulation = simulate(layout, styles, config.ind_duration, rng, config.sim_dt, config.warmup)
         per_style = _write_ind_recording(
-            ind_root / "data", recording, location, background, layout, simulation, styles, config.ind_fps,
+            ind_root / "data",
+            recording,
+            location,
+            background,
+            layout,
+            simulation,
+            styles,
+            config.ind_fps,
             config.ind_duration,
         )
         summary[f"ind/{recording}"] = counts(per_style)

@@ -101,8 +101,16 @@ def test_long_term_windows_use_every_25th_frame(tmp_path):
 
 @pytest.mark.parametrize(
     ("recording", "location_id", "scene"),
-    [(0, 4, "scene1"), (6, 4, "scene1"), (7, 1, "scene2"), (17, 1, "scene2"), (18, 2, "scene3"), (29, 2, "scene3"),
-     (30, 3, "scene4"), (32, 3, "scene4")],
+    [
+        (0, 4, "scene1"),
+        (6, 4, "scene1"),
+        (7, 1, "scene2"),
+        (17, 1, "scene2"),
+        (18, 2, "scene3"),
+        (29, 2, "scene3"),
+        (30, 3, "scene4"),
+        (32, 3, "scene4"),
+    ],
 )
 def test_recordings_map_to_the_authors_scene_names(tmp_path, recording, location_id, scene):
     write_recording(tmp_path, recording, location_id, 0.01, {1: straight_track("pedestrian", 0, 200, (5, 5), (1, 0))})
@@ -129,8 +137,9 @@ def test_min_avg_speed_drops_parked_vehicles(tmp_path):
         3: straight_track("truck_bus", 0, 400, (100.0, 300.0), (0.1, 0.0)),
     }
     write_recording(tmp_path, 2, 4, 0.0126999352667008, tracks)
-    windows = ind.load_windows(tmp_path, classes=["car", "truck_bus"], min_avg_speed=ind.VEHICLE_MIN_AVG_SPEED,
-                               cache_dir=None)
+    windows = ind.load_windows(
+        tmp_path, classes=["car", "truck_bus"], min_avg_speed=ind.VEHICLE_MIN_AVG_SPEED, cache_dir=None
+    )
     assert set(ind.split_track_id(windows.track_id)[1]) == {2}
 
 
@@ -150,8 +159,9 @@ def test_cache_returns_identical_windows(tmp_path):
     ],
 )
 def test_malformed_track_rows_name_file_and_line(tmp_path, bad_line, message):
-    write_recording(tmp_path, 5, 4, 0.0127, {1: straight_track("pedestrian", 0, 200, (5, 5), (1, 0))},
-                    extra_lines=[bad_line])
+    write_recording(
+        tmp_path, 5, 4, 0.0127, {1: straight_track("pedestrian", 0, 200, (5, 5), (1, 0))}, extra_lines=[bad_line]
+    )
     with pytest.raises(ValueError, match=message):
         ind.load_windows(tmp_path, cache_dir=None)
 
@@ -166,15 +176,23 @@ def test_metadata_errors_name_the_file(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"05_tracksMeta\.csv: missing"):
         ind.load_windows(tmp_path, cache_dir=None)
     write_recording(tmp_path, 5, 2, 0.0127, {1: straight_track("pedestrian", 0, 200, (5, 5), (1, 0))})
-    with pytest.raises(ValueError, match=r"05_recordingMeta\.csv: locationId 2, but recording 05 belongs to location 4"):
+    with pytest.raises(
+        ValueError, match=r"05_recordingMeta\.csv: locationId 2, but recording 05 belongs to location 4"
+    ):
         ind.load_windows(tmp_path, cache_dir=None)
     with pytest.raises(FileNotFoundError, match="No inD recordings"):
         ind.load_windows(tmp_path / "empty", cache_dir=None)
 
 
 def test_unknown_track_id_names_the_row(tmp_path):
-    write_recording(tmp_path, 5, 4, 0.0127, {1: straight_track("pedestrian", 0, 200, (5, 5), (1, 0))},
-                    extra_lines=track_lines(5, 99, [0], [(1.0, -1.0)]))
+    write_recording(
+        tmp_path,
+        5,
+        4,
+        0.0127,
+        {1: straight_track("pedestrian", 0, 200, (5, 5), (1, 0))},
+        extra_lines=track_lines(5, 99, [0], [(1.0, -1.0)]),
+    )
     with pytest.raises(ValueError, match=r"05_tracks\.csv, line 202: trackId 99 is not in 05_tracksMeta\.csv"):
         ind.load_windows(tmp_path, cache_dir=None)
 

@@ -56,8 +56,12 @@ def write_zarr(path, ego_xy, ego_yaw, scene_lengths, agents_per_frame=(), skip=(
         agents[i]["label_probabilities"][1] = 1.0 - car
     group = zarr.open_group(str(path), mode="w")
     group.attrs["format_version"] = 2
-    for name, array in {"scenes": scenes, "frames": frames, "agents": agents,
-                        "traffic_light_faces": np.zeros(0, dtype=TL_FACE_DTYPE)}.items():
+    for name, array in {
+        "scenes": scenes,
+        "frames": frames,
+        "agents": agents,
+        "traffic_light_faces": np.zeros(0, dtype=TL_FACE_DTYPE),
+    }.items():
         if name not in skip:
             group.create_dataset(name, data=array, chunks=(max(len(array), 1),))
     return path
@@ -133,8 +137,9 @@ def test_history_channels_hold_past_frames_in_the_current_ego_frame(straight_dri
 
 def test_targets_are_the_future_ego_path_in_the_ego_frame(straight_drive):
     item = _dataset(straight_drive, semantic=False)[3]
-    np.testing.assert_allclose(item["target_positions"].numpy(), np.stack([np.arange(1, 13), np.zeros(12)], 1),
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        item["target_positions"].numpy(), np.stack([np.arange(1, 13), np.zeros(12)], 1), atol=1e-4
+    )
     np.testing.assert_allclose(item["target_yaws"].numpy(), 0.0, atol=1e-6)
     assert item["target_availabilities"].tolist() == [1.0] * 12
 
@@ -215,7 +220,9 @@ def test_real_targets_match_the_ego_world_trajectory(real_zarr):
         item = dataset[index]
         future = np.arange(index + 1, min(index + 13, len(frames)))
         # independent: complex rotation of the world displacement by -heading
-        relative = ((xy[future, 0] - xy[index, 0]) + 1j * (xy[future, 1] - xy[index, 1])) * np.exp(-1j * heading[index])
+        relative = ((xy[future, 0] - xy[index, 0]) + 1j * (xy[future, 1] - xy[index, 1])) * np.exp(
+            -1j * heading[index]
+        )
         available = len(future)
         np.testing.assert_allclose(item["target_positions"][:available, 0].numpy(), relative.real, atol=1e-3)
         np.testing.assert_allclose(item["target_positions"][:available, 1].numpy(), relative.imag, atol=1e-3)

@@ -57,6 +57,8 @@ def test_world_loads_through_the_ind_reader(world):
     assert {"pedestrian", "bicycle"} <= set(windows.label) <= set(ind.CLASSES)
     assert (np.diff(windows.frames, axis=1) == 10).all()
     height, width = cv2.imread(str(ind.scene_backgrounds(roots["ind"])["scene1"])).shape[:2]
+    mask = cv2.imread(str(ind.scene_masks(roots["ind"])["scene1"]), cv2.IMREAD_UNCHANGED)
+    assert mask.shape == (height, width)
     assert (windows.xy >= 0).all() and (windows.xy[..., 0] < width).all() and (windows.xy[..., 1] < height).all()
 
 
@@ -82,6 +84,18 @@ def test_agents_stay_in_their_valid_areas(world):
         here = rows[:, 9] == code
         if here.any():
             assert np.isin(under[here], valid[label]).all(), label
+    tracks = ind.read_tracks(roots["ind"] / "data" / "00_tracks.csv")
+    track_ids, classes = ind.read_tracks_meta(roots["ind"] / "data" / "00_tracksMeta.csv")
+    ind_mask = cv2.imread(str(ind.scene_masks(roots["ind"])["scene1"]), cv2.IMREAD_UNCHANGED)
+    metres_per_pixel = ind.location_of_recording(0).ortho_px_to_meter * ind.BACKGROUND_SCALE_DOWN
+    ind_under = ind_mask[
+        (-tracks["yCenter"] / metres_per_pixel).astype(int), (tracks["xCenter"] / metres_per_pixel).astype(int)
+    ]
+    ind_class = dict(zip(track_ids.tolist(), classes.tolist()))
+    ind_valid = {style.ind_class: style.valid_classes for style in DEFAULT_STYLES if style.ind_class}
+    row_class = np.array([ind_class[t] for t in tracks["trackId"].tolist()])
+    for name, classes_ok in ind_valid.items():
+        assert np.isin(ind_under[row_class == name], classes_ok).all(), name
     pedestrians = rows[:, 9] == sdd.LABELS.index("Pedestrian")
     bikers = rows[:, 9] == sdd.LABELS.index("Biker")
     assert (under[pedestrians] == SemanticClass.PAVEMENT).mean() > 0.9
@@ -109,7 +123,9 @@ def test_files_follow_the_real_formats(world):
     )
     assert {len(row) for row in track_rows} == {17}
     meta = ind.read_recording_meta(data / "00_recordingMeta.csv")
-    assert meta["locationId"] == "4" and float(meta["orthoPxToMeter"]) == ind.location_of_recording(0).ortho_px_to_meter
+    assert (
+        meta["locationId"] == "4" and float(meta["orthoPxToMeter"]) == ind.location_of_recording(0).ortho_px_to_meter
+    )
     assert float(meta["frameRate"]) == 25.0
     track_ids, classes = ind.read_tracks_meta(data / "00_tracksMeta.csv")
     assert int(meta["numTracks"]) == len(track_ids) and set(classes) <= set(ind.CLASSES)
