@@ -77,6 +77,10 @@ def _load(args, **overrides):
     config = load_experiment_config(args.config, overrides=overrides)
     if args.output_dir is not None:
         config.output_dir = args.output_dir
+    if config.torch_threads:
+        import torch
+
+        torch.set_num_threads(config.torch_threads)
     return config
 
 

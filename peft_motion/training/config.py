@@ -144,10 +144,13 @@ class ExperimentConfig:
     adapt: AdaptConfig
     evaluation: EvaluationConfig
     show_progress: bool = True
+    torch_threads: int | None = None
 
     @property
     def data_root(self) -> Path:
-        return Path(os.environ.get(DATA_ROOT_ENV) or self.data.root).expanduser().resolve()
+        """``data.root``; for real datasets ``$PEFT_MOTION_DATA_ROOT`` overrides it (not for the generated world)."""
+        override = os.environ.get(DATA_ROOT_ENV) if self.data.dataset != "synthetic" else None
+        return Path(override or self.data.root).expanduser().resolve()
 
     def method(self, name: str) -> MethodSpec:
         for spec in self.adapt.methods:
@@ -235,7 +238,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(raw).__name__}")
     for section, values in (overrides or {}).items():
         raw[section] = {**(raw.get(section) or {}), **values} if isinstance(values, dict) else values
-    known = {"name", "output_dir", "data", "model", "pretrain", "adapt", "evaluation", "show_progress"}
+    known = {"name", "output_dir", "data", "model", "pretrain", "adapt", "evaluation", "show_progress", "torch_threads"}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ConfigError(f"{path}: unknown top-level keys {unknown}; valid: {sorted(known)}")
@@ -255,6 +258,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         adapt=_build(AdaptConfig, adapt_raw, path, "adapt", methods=methods),
         evaluation=_build(EvaluationConfig, raw.get("evaluation"), path, "evaluation"),
         show_progress=bool(raw.get("show_progress", True)),
+        torch_threads=raw.get("torch_threads"),
     )
     _check_train(config.pretrain, path, "pretrain")
     _check_train(config.adapt, path, "adapt")

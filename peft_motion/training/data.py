@@ -58,12 +58,25 @@ class ExperimentData:
 
 
 def ensure_synthetic_world(config: ExperimentConfig) -> Path:
-    """Generate the embedded synthetic world at the data root unless it is already there."""
+    """Generate the embedded synthetic world at the data root unless it is already there; returns its SDD root."""
     from peft_motion.data.synthetic import write_world
 
     root = config.data_root
-    if not (root / "annotations").is_dir():
+    if not (root / "world.json").is_file():
         write_world(root, seed=config.data.synthetic_seed or 0)
+    return root / "sdd"
+
+
+def _sdd_root(config: ExperimentConfig) -> Path:
+    data = config.data
+    if data.dataset not in ("sdd", "synthetic"):
+        raise ConfigError(
+            f"{config.path}: field 'data.dataset': {data.dataset!r} is not supported by the heatmap protocol yet; "
+            "expected 'sdd' or 'synthetic'"
+        )
+    root = ensure_synthetic_world(config) if data.dataset == "synthetic" else config.data_root
+    if not (root / "annotations").is_dir():
+        raise ConfigError(f"{config.path}: field 'data.root': no SDD annotations/ folder under {root}")
     return root
 
 
@@ -90,23 +103,17 @@ def _selection(windows, selection: dict, config: ExperimentConfig, name: str) ->
     return ids
 
 
-def _load_windows(config: ExperimentConfig, obs_len: int, pred_len: int):
+def _load_windows(config: ExperimentConfig, root: Path, obs_len: int, pred_len: int):
     from peft_motion.data import sdd
 
     data = config.data
-    if data.dataset not in ("sdd", "synthetic"):
-        raise ConfigError(f"{config.path}: field 'data.dataset': expected 'sdd' or 'synthetic', got {data.dataset!r}")
-    if data.dataset == "synthetic":
-        ensure_synthetic_world(config)
-    if not config.data_root.is_dir():
-        raise ConfigError(f"{config.path}: field 'data.root': data folder {config.data_root} not found")
     horizon = sdd.LONG_TERM if data.horizon == "longterm" else sdd.SHORT_TERM
     if horizon["obs_len"] != obs_len or horizon["window"] != obs_len + pred_len:
         raise ConfigError(
             f"{config.path}: data.horizon {data.horizon!r} gives {horizon['obs_len']} + "
             f"{horizon['window'] - horizon['obs_len']} steps but the model expects {obs_len} + {pred_len}"
         )
-    return sdd.load_windows(config.data_root, step=horizon["step"], window=horizon["window"], stride=horizon["stride"])
+    return sdd.load_windows(root, step=horizon["step"], window=horizon["window"], stride=horizon["stride"])
 
 
 def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentData:
@@ -116,7 +123,8 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     from peft_motion.data.splits import random_split
 
     data = config.data
-    windows = _load_windows(config, model_config.obs_len, model_config.pred_len)
+    root = _sdd_root(config)
+    windows = _load_windows(config, root, model_config.obs_len, model_config.pred_len)
     source_ids = _selection(windows, data.source, config, "source")
     target_ids = _selection(windows, data.target, config, "target")
     overlap = np.intersect1d(source_ids, target_ids).size
@@ -136,7 +144,7 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     if config.evaluation.max_test_windows:
         test_ids = test_ids[: config.evaluation.max_test_windows]
     scene_ids = sorted(set(windows.scene_id[np.concatenate([source_ids, target_ids])].tolist()))
-    scene_maps = SceneMaps.sdd(config.data_root, scene_ids, resize_factor=model_config.resize_factor)
+    scene_maps = SceneMaps.sdd(root, scene_ids, resize_factor=model_config.resize_factor)
     experiment = ExperimentData(
         config=config,
         windows=windows,
