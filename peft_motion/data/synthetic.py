@@ -522,11 +522,11 @@ def _resample(simulation: Simulation, fps: float, num_frames: int) -> tuple[np.n
 
 
 def _track_rows(positions: np.ndarray):
-    """(agent, frame) of every present position, sorted by agent then frame, and agents renumbered from 0."""
+    """Track (agents renumbered from 0), agent and frame of every present position, sorted by agent then frame."""
     present = np.isfinite(positions[..., 0]).T  # (agents, frames)
     agent, frame = np.nonzero(present)
-    kept, track = np.unique(agent, return_inverse=True)
-    return kept, track, agent, frame
+    track = np.unique(agent, return_inverse=True)[1]
+    return track, agent, frame
 
 
 def _bgr(color: tuple[int, int, int]) -> np.ndarray:
@@ -626,7 +626,7 @@ def _write_image(path: Path, image: np.ndarray) -> None:
 
 def _write_sdd_video(video_dir: Path, layout: Layout, simulation: Simulation, styles, fps: float, duration: float):
     positions, generated = _resample(simulation, fps, round(duration * fps))
-    _, track, agent, frame = _track_rows(positions)
+    track, agent, frame = _track_rows(positions)
     mpp = layout.meters_per_pixel
     centre = positions[frame, agent] / mpp
     style = simulation.style_index[agent]
@@ -682,7 +682,7 @@ def _write_ind_recording(
     positions, _ = _resample(simulation, fps, num_frames)
     positions = positions[:, in_ind]
     style_of_agent = simulation.style_index[in_ind]
-    _, track, agent, frame = _track_rows(positions)
+    track, agent, frame = _track_rows(positions)
     style = style_of_agent[agent]
     xy = positions[frame, agent].astype(np.float64) * np.array([1.0, -1.0])  # inD: y up, image top-left origin
     velocity = _row_derivative(xy, track, fps)
