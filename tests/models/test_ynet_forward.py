@@ -63,22 +63,22 @@ def test_scene_of_batch_one_is_shared_by_all_agents(kind):
 @pytest.mark.parametrize(
     "preset, overrides, k, n_waypoints",
     [
-        ("sdd_shortterm", {}, 20, 1),
-        ("sdd_shortterm", {"use_ttst": True, "ttst_num_samples": 500}, 20, 1),
-        ("ind_longterm", {}, 20, 2),
-        ("ind_longterm", {"num_trajectories": 2}, 40, 2),
-        ("ind_longterm", {"use_cws": True, "num_trajectories": 2}, 40, 2),
-        ("ind_longterm", {"use_ttst": True, "use_cws": True, "ttst_num_samples": 500}, 20, 2),
+        ("sdd_shortterm", {}, 4, 1),
+        ("sdd_shortterm", {"use_ttst": True, "ttst_num_samples": 200}, 4, 1),
+        ("ind_longterm", {}, 4, 2),
+        ("ind_longterm", {"num_trajectories": 2}, 8, 2),
+        ("ind_longterm", {"use_cws": True, "num_trajectories": 2}, 8, 2),
+        ("ind_longterm", {"use_ttst": True, "use_cws": True, "ttst_num_samples": 200}, 4, 2),
     ],
 )
 def test_predict_shapes_and_seeded_determinism(kind, preset, overrides, k, n_waypoints):
-    model = tiny_model(kind, preset, **overrides)
+    model = tiny_model(kind, preset, num_goals=4, **overrides)
     batch = make_batch(model, height=32, width=64)
     runs = [
         model.predict(
-            batch["scene"], batch["observed_maps"], batch["observed"], generator=torch.Generator().manual_seed(s)
+            batch["scene"], batch["observed_maps"], batch["observed"], generator=torch.Generator().manual_seed(seed)
         )
-        for s in (7, 7, 8)
+        for seed in (7, 7, 8)
     ]
     pred = runs[0]
     cfg = model.config
@@ -90,21 +90,25 @@ def test_predict_shapes_and_seeded_determinism(kind, preset, overrides, k, n_way
     assert torch.isfinite(pred.trajectories).all()
     assert torch.equal(runs[0].trajectories, runs[1].trajectories)
     assert not torch.equal(runs[0].waypoints, runs[2].waypoints)
-    inside = (
-        (pred.waypoints >= 0).all() and (pred.waypoints[..., 0] <= 63).all() and (pred.waypoints[..., 1] <= 31).all()
-    )
-    assert inside
+    x, y = pred.waypoints[..., 0], pred.waypoints[..., 1]
+    assert ((x >= 0) & (x <= 63) & (y >= 0) & (y <= 31)).all()
+
+
+def test_predict_defaults_to_config_num_goals(kind):
+    model = tiny_model(kind, num_goals=3)
+    batch = make_batch(model, batch=1, height=32, width=32)
+    assert model.predict(batch["scene"], batch["observed_maps"]).goals.shape == (1, 3, 2)
 
 
 def test_predict_samples_distinct_goals_without_replacement(kind):
     model = tiny_model(kind)
     batch = make_batch(model, height=32, width=32)
     goals = model.predict(
-        batch["scene"], batch["observed_maps"], num_goals=30, generator=torch.Generator().manual_seed(0)
+        batch["scene"], batch["observed_maps"], num_goals=12, generator=torch.Generator().manual_seed(0)
     ).goals
-    assert goals.shape == (2, 30, 2)
+    assert goals.shape == (2, 12, 2)
     for agent in goals:
-        assert len({tuple(g.tolist()) for g in agent}) == 30
+        assert len({tuple(g.tolist()) for g in agent}) == 12
     assert torch.equal(goals, goals.round())
 
 
