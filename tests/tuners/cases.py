@@ -5,8 +5,9 @@ Importable on its own so that a fresh Python process (the reload test) can rebui
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import torch
 from torch import nn
@@ -37,10 +38,10 @@ class TinyMLP(nn.Module):
         return self.lin1(torch.relu(self.lin0(x)))
 
 
-TINY_YNET = dict(
-    semantic_classes=2, obs_len=2, pred_len=3, waypoints=(2,), encoder_channels=(4, 4, 8, 8, 8),
-    decoder_channels=(8, 8, 8, 4, 4), template_size=64,
-)  # fmt: skip
+TINY_YNET = {
+    "semantic_classes": 2, "obs_len": 2, "pred_len": 3, "waypoints": (2,), "encoder_channels": (4, 4, 8, 8, 8),
+    "decoder_channels": (8, 8, 8, 4, 4), "template_size": 64,
+}  # fmt: skip
 
 
 def tiny_ynet() -> nn.Module:
