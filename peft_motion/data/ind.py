@@ -173,6 +173,8 @@ def _locate_bad_row(path: Path, header: list[str], columns: list[int]) -> str:
         reader = csv.reader(handle)
         next(reader)
         for lineno, row in enumerate(reader, start=2):
+            if not row:
+                continue
             if len(row) != len(header):
                 return f"{path}, line {lineno}: expected {len(header)} comma-separated columns, got {len(row)}"
             for column in columns:
@@ -197,8 +199,8 @@ def read_tracks(path: str | os.PathLike) -> dict[str, np.ndarray]:
         raise ValueError(_locate_bad_row(path, header, columns)) from None
     if table.size == 0:
         raise ValueError(f"{path}: no track rows after the header")
-    rows = text.count("\n", text.index("\n") + 1) + (not text.endswith("\n"))
-    if text.count(",") != len(header) - 1 + rows * (len(header) - 1) or not np.isfinite(table).all():
+    # every non-blank line must have the header's column count: count the commas instead of splitting lines
+    if text.count(",") != (len(header) - 1) * (len(table) + 1) or not np.isfinite(table).all():
         raise ValueError(_locate_bad_row(path, header, columns))
     return {
         "recordingId": table[:, 0].astype(np.int64),

@@ -249,3 +249,9 @@ def test_generated_tracks_beside_real_recording_00_metadata(real_recording_00):
     authors = ind.load_windows(root, cache_dir=None, scale="authors")
     np.testing.assert_allclose(authors.xy, windows.xy * ortho / 0.0127, rtol=1e-5, atol=1e-3)
     assert ind.scene_backgrounds(root) == {"scene1": real_recording_00 / "00_background.png"}
+
+
+def test_blank_lines_are_not_rows(tmp_path):
+    tracks = {1: straight_track("pedestrian", 0, 400, (5.0, 5.0), (1.0, 0.0))}
+    write_recording(tmp_path, 5, 4, 0.0127, tracks, extra_lines=["", ""])
+    assert_windows_equal(ind.load_windows(tmp_path, cache_dir=None), expected_windows(tracks, 10, 20, 20, 5))
