@@ -1,9 +1,11 @@
-"""Y-Net and Y-Net-Mod: configurations, models, heatmaps, sampling; importing registers them with the Auto classes."""
+"""Y-Net and Y-Net-Mod: configurations, models, heatmaps, sampling; importing registers them with the transformers
+Auto classes and with timm."""
 
 from transformers import AutoConfig, AutoModel
 
 from .configuration_ynet import YNET_PRESETS, YNetConfig, YNetModConfig
 from .modeling_ynet import YNet, YNetMod, YNetOutput, YNetPrediction, YNetPreTrainedModel
+from .timm_ynet import checkpoint_filter_fn  # registers the timm entry points
 
 
 def register_auto_classes() -> None:
@@ -24,5 +26,6 @@ __all__ = [
     "YNetOutput",
     "YNetPreTrainedModel",
     "YNetPrediction",
+    "checkpoint_filter_fn",
     "register_auto_classes",
 ]
