@@ -84,7 +84,11 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     records = list(log.load().values())
     paths = (None, None, "")
     if state.is_main_process:
-        paths = write_tables(records, config.output_dir, methods=[m.name for m in config.adapt.methods])
+        k = config.evaluation.num_samples
+        paths = write_tables(
+            records, config.output_dir, metrics=(f"min_fde_{k}", f"min_ade_{k}"),
+            methods=[m.name for m in config.adapt.methods],
+        )
     state.wait_for_everyone()
     table_md, table_csv, markdown = paths
     return BenchmarkResult(

@@ -1,0 +1,82 @@
+"""The commands end to end on a tiny generated world: pretrain -> adapt -> evaluate, benchmark and its resume."""
+
+import json
+
+import pytest
+
+from peft_motion.cli import main
+from peft_motion.training.config import load_experiment_config
+from peft_motion.training.results import GENERALIZATION, ResultsLog
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("PEFT_MOTION_CACHE", str(tmp_path / "cache"))
+
+
+def test_pretrain_adapt_evaluate_commands_chain_and_agree(tiny_experiment, capsys):
+    out = tiny_experiment.parent / "out"
+    assert main(["pretrain", str(tiny_experiment)]) == 0
+    assert f"Pretrained model: {out / 'pretrained' / 'model'}" in capsys.readouterr().out
+    assert main(["adapt", str(tiny_experiment), "--method", "mosa", "--r", "1", "--n-target", "4"]) == 0
+    run_dir = out / "adapt" / "mosa" / "n4" / "seed1"
+    adapted = json.loads((run_dir / "results.json").read_text())
+    assert (run_dir / "model" / "adapter_config.json").is_file()
+    assert not list(run_dir.glob("checkpoint-*"))  # Trainer checkpoints removed once the run is recorded
+    assert 0 < adapted["trainable"] < adapted["total"]
+    capsys.readouterr()
+    assert main(["evaluate", str(tiny_experiment), "--checkpoint", str(run_dir / "model")]) == 0
+    printed = capsys.readouterr().out
+    assert "Results:" in printed
+    evaluated = json.loads((out / "evaluate" / "model" / "target_test.json").read_text())
+    # same model, same test windows, same sampling seed: the evaluate command reproduces the adapt run's numbers
+    assert evaluated["min_ade_5"] == pytest.approx(adapted["metrics"]["min_ade_5"])
+    assert evaluated["min_fde_5"] == pytest.approx(adapted["metrics"]["min_fde_5"])
+
+
+def test_benchmark_writes_table_and_resumes_without_losing_or_duplicating_runs(tiny_experiment, capsys):
+    config = load_experiment_config(tiny_experiment)
+    assert main(["benchmark", str(tiny_experiment)]) == 0
+    printed = capsys.readouterr().out
+    log = ResultsLog(config.output_dir / "results.jsonl")
+    first = log.load()
+    assert sorted(first) == ["full/n4/seed1", "generalization/n0/seed1", "mosa/n4/seed1"]
+    assert "generalization error" in printed and "| mosa |" in printed and "Runs: 3 ran, 0 already done" in printed
+    table = (config.output_dir / "table.md").read_text()
+    assert table.count("± 0.00") >= 3  # one seed: std 0
+    # Interrupt: drop the last finished run and leave a torn line behind, as a crash mid-write would.
+    lines = log.path.read_text().splitlines()
+    log.path.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][:25])
+    with pytest.warns(UserWarning, match="skipping"):
+        assert main(["benchmark", str(tiny_experiment)]) == 0
+    assert "Runs: 1 ran, 2 already done" in capsys.readouterr().out
+    with pytest.warns(UserWarning):
+        second = log.load()
+    assert sorted(second) == sorted(first)
+    kept = [json.loads(line) for line in log.path.read_text().splitlines() if line.endswith("}")]
+    assert len(kept) == 3 and len({(r["method"], r["n_target"], r["seed"]) for r in kept}) == 3
+    assert second[f"{GENERALIZATION}/n0/seed1"] == first[f"{GENERALIZATION}/n0/seed1"]
+
+
+def test_n_target_larger_than_target_pool_fails_before_training(tiny_experiment, capsys):
+    text = tiny_experiment.read_text().replace("n_target: [4]", "n_target: [4, 1000]")
+    tiny_experiment.write_text(text)
+    assert main(["benchmark", str(tiny_experiment)]) == 2
+    assert "[1000] larger than the target training set" in capsys.readouterr().err
+    assert not (tiny_experiment.parent / "out" / "pretrained").exists()
+
+
+def test_checkpoint_that_does_not_fit_the_model_fails_before_training(tiny_experiment, tmp_path, capsys):
+    from peft_motion.models.ynet import YNet, YNetConfig
+
+    YNet(YNetConfig.from_preset("sdd_shortterm", encoder_channels=[8, 8, 8, 8, 8])).save_pretrained(tmp_path / "other")
+    code = main(["adapt", str(tiny_experiment), "--method", "full", "--n-target", "4", "--checkpoint",
+                 str(tmp_path / "other")])
+    assert code == 2
+    assert "does not fit the experiment's model" in capsys.readouterr().err
+    assert not (tiny_experiment.parent / "out" / "adapt").exists()
+
+
+def test_unknown_method_on_the_command_line_is_a_clear_error(tiny_experiment, capsys):
+    assert main(["adapt", str(tiny_experiment), "--method", "lora", "--n-target", "4"]) == 2
+    assert "adapt.methods has no method 'lora'" in capsys.readouterr().err

@@ -1,0 +1,110 @@
+"""MotionTrainer on a tiny real Y-Net: schedules, selection on validation ADE, resume, PEFT, determinism."""
+
+import pytest
+import torch
+from transformers import TrainerCallback
+
+from peft_motion.training.experiment import new_model
+from peft_motion.training.trainer import MotionTrainer, motion_training_arguments
+
+
+def _trainer(config, data, out, model=None, epochs=2, schedule="constant", callbacks=None, **arguments):
+    args = motion_training_arguments(
+        str(out), learning_rate=1e-3, num_train_epochs=epochs, batch_size=4, num_samples=5, show_progress=False,
+        **arguments,
+    )
+    return MotionTrainer(
+        model=model or new_model(config), args=args, train_dataset=data.target_subset(8, 1),
+        eval_dataset=data.target_val, data_collator=data.collator, num_samples=5, lr_schedule=schedule,
+        lr_milestones=(1,), callbacks=callbacks,
+    )
+
+
+def _learning_rates(trainer):
+    return [entry["learning_rate"] for entry in trainer.state.log_history if "learning_rate" in entry]
+
+
+def test_metrics_are_top_k_ade_fde_in_original_pixels_and_logged_per_epoch(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    trainer = _trainer(config, data, tmp_path)
+    trainer.train()
+    evals = [entry for entry in trainer.state.log_history if "eval_min_ade_5" in entry]
+    assert len(evals) == 2
+    assert {"eval_min_fde_5", "eval_min_joint_ade_5", "eval_min_joint_fde_5"} <= set(evals[0])
+    # authors' ADE and joint ADE pick the same (best-ADE) sample
+    assert evals[-1]["eval_min_ade_5"] == pytest.approx(evals[-1]["eval_min_joint_ade_5"])
+    assert isinstance(trainer.optimizer.optimizer, torch.optim.Adam)
+
+
+@pytest.mark.parametrize(
+    "schedule, expected",
+    [("constant", [1e-3, 1e-3]), ("step", [1e-3, 1e-4])],
+)
+def test_paper_schedules_per_epoch(tiny_setup, tmp_path, schedule, expected):
+    config, data = tiny_setup
+    trainer = _trainer(config, data, tmp_path, schedule=schedule, eval_strategy="no", load_best_model_at_end=False)
+    trainer.train()
+    assert _learning_rates(trainer) == pytest.approx(expected)
+
+
+def test_one_cycle_schedule_warms_up_then_anneals(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    trainer = _trainer(
+        config, data, tmp_path, epochs=4, schedule="one_cycle", eval_strategy="no", load_best_model_at_end=False,
+        logging_strategy="steps", logging_steps=1,
+    )
+    trainer.train()
+    rates = _learning_rates(trainer)
+    peak = rates.index(max(rates))
+    assert 0 < peak < len(rates) - 1 and rates[-1] < rates[0] < max(rates) <= 1e-3
+
+
+def test_best_validation_ade_checkpoint_is_reloaded_at_the_end(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    trainer = _trainer(config, data, tmp_path, epochs=3)
+    trainer.train()
+    best = trainer.state.best_metric
+    assert best == min(e["eval_min_ade_5"] for e in trainer.state.log_history if "eval_min_ade_5" in e)
+    assert trainer.evaluate()["eval_min_ade_5"] == pytest.approx(best)
+
+
+def test_evaluation_sampling_is_seeded_and_repeatable(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    trainer = _trainer(config, data, tmp_path)
+    assert trainer.evaluate() ["eval_min_fde_5"] == trainer.evaluate()["eval_min_fde_5"]
+
+
+class _Interrupt(TrainerCallback):
+    def on_save(self, args, state, control, **kwargs):
+        if state.epoch >= 1:
+            raise KeyboardInterrupt
+
+
+def test_interrupted_training_resumes_from_checkpoint_to_the_same_weights(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    plain = dict(eval_strategy="no", load_best_model_at_end=False)
+    reference = _trainer(config, data, tmp_path / "reference", **plain)
+    reference.train()
+    interrupted = _trainer(config, data, tmp_path / "run", callbacks=[_Interrupt()], **plain)
+    with pytest.raises(KeyboardInterrupt):
+        interrupted.train()
+    resumed = _trainer(config, data, tmp_path / "run", **plain)
+    resumed.train(resume_from_checkpoint=True)
+    assert resumed.state.global_step == reference.state.global_step
+    for (name, a), b in zip(reference.model.state_dict().items(), resumed.model.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=name)
+
+
+def test_peft_wrapped_mosa_model_trains_only_adapters_and_evaluates(tiny_setup, tmp_path):
+    from peft_motion import prepare_for_adaptation
+
+    config, data = tiny_setup
+    model, summary = prepare_for_adaptation(new_model(config), "mosa", r=2, verbose=False)
+    frozen = {n: p.detach().clone() for n, p in model.named_parameters() if not p.requires_grad}
+    trainer = _trainer(config, data, tmp_path, model=model)
+    trainer.train()
+    assert summary.trainable < summary.total
+    assert all(torch.equal(p, frozen[n]) for n, p in model.named_parameters() if n in frozen)
+    assert (tmp_path / f"checkpoint-{trainer.state.global_step}" / "adapter_model.safetensors").is_file() or any(
+        (c / "adapter_model.safetensors").is_file() for c in tmp_path.glob("checkpoint-*")
+    )
