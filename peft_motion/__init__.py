@@ -7,6 +7,16 @@ MoSA (and the parallel-adapter baseline) as PEFT methods, so that ``get_peft_mod
 
 __version__ = "0.1.0"
 
-from .models import YNet, YNetConfig, YNetMod, YNetModConfig, YNetOutput, YNetPrediction
+from .models import (  # registers Y-Net, Y-Net-Mod and the ViT planner with the Auto classes and timm
+    ViTPlanner,
+    ViTPlannerConfig,
+    ViTPlannerOutput,
+    YNet,
+    YNetConfig,
+    YNetMod,
+    YNetModConfig,
+    YNetOutput,
+    YNetPrediction,
+)
 from .tuners import MoSAConfig, MoSAModel, ParallelConfig, ParallelModel  # registers the PEFT methods
 from .adaptation import AdaptationSummary, load_official, prepare_for_adaptation
