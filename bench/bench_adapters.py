@@ -6,7 +6,8 @@ Measures, on the authors' short-term Y-Net (batch 10 agents of one 256x256 scene
   against a full fine-tuning step (the same over all parameters);
 - MoSA inference merged (``merge_adapter``) and unmerged against the base model's forward.
 
-Timings are medians over interleaved repeats (A, B, A, B, ...) so that load drift hits both sides alike.
+Each round times every variant once, in a shuffled order, so that load drift hits all of them alike; the report
+gives best-of and median ratios.
 
     python bench/bench_adapters.py [--batch 10] [--size 256] [--repeats 5] [--device cpu] [--threads N]
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import random
 import statistics
 import time
 
@@ -43,19 +45,34 @@ def synchronize(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
-def interleaved_medians(fns: dict[str, callable], repeats: int, device: torch.device) -> dict[str, float]:
-    """Run each fn once to warm up, then ``repeats`` rounds of all of them; median seconds per fn."""
+def interleaved_timings(fns: dict[str, callable], repeats: int, device: torch.device) -> dict[str, list[float]]:
+    """Run each fn once to warm up, then ``repeats`` rounds of all of them in a shuffled order; seconds per run."""
     for fn in fns.values():
         fn()
+    order = random.Random(0)
     times = {name: [] for name in fns}
     for _ in range(repeats):
-        for name, fn in fns.items():
+        names = list(fns)
+        order.shuffle(names)
+        for name in names:
             synchronize(device)
             start = time.perf_counter()
-            fn()
+            fns[name]()
             synchronize(device)
             times[name].append(time.perf_counter() - start)
-    return {name: statistics.median(values) for name, values in times.items()}
+    return times
+
+
+def report(label: str, ours: str, reference: str, times: dict[str, list[float]], target: float) -> None:
+    """One line: best and median times of ``ours`` and ``reference`` and their ratios (best-of is the robust one
+    on a shared machine, where other load only ever adds time)."""
+    best = {name: min(times[name]) for name in (ours, reference)}
+    median = {name: statistics.median(times[name]) for name in (ours, reference)}
+    print(
+        f"{label:<26} {reference} {best[reference] * 1e3:8.1f} ms  {ours} {best[ours] * 1e3:8.1f} ms  "
+        f"ratio best {best[ours] / best[reference]:.3f}  median {median[ours] / median[reference]:.3f}  "
+        f"(target <= {target:.2f})"
+    )
 
 
 def main() -> None:
@@ -80,7 +97,7 @@ def main() -> None:
     full_optimizer = torch.optim.Adam(full.parameters(), lr=5e-5)
     mosa = get_peft_model(copy.deepcopy(base), MoSAConfig(r=args.rank, groups=["encoder"])).train()
     mosa_optimizer = torch.optim.Adam([p for p in mosa.parameters() if p.requires_grad], lr=5e-3)
-    step = interleaved_medians(
+    step = interleaved_timings(
         {
             "full": lambda: training_step(full, full_optimizer, batch),
             "mosa": lambda: training_step(mosa, mosa_optimizer, batch),
@@ -95,7 +112,7 @@ def main() -> None:
     merged = copy.deepcopy(served)
     merged.merge_adapter()
     with torch.inference_mode():
-        infer = interleaved_medians(
+        infer = interleaved_timings(
             {
                 "base": lambda: base(**inputs),
                 "unmerged": lambda: served(**inputs),
@@ -110,12 +127,9 @@ def main() -> None:
         f"device={device} threads={torch.get_num_threads()} batch={args.batch} size={args.size} "
         f"repeats={args.repeats} MoSA r={args.rank} on 9 encoder convs ({trainable:,} trainable)"
     )
-    print(f"train step  full FT {step['full'] * 1e3:9.1f} ms   MoSA {step['mosa'] * 1e3:9.1f} ms   "
-          f"ratio {step['mosa'] / step['full']:.3f} (target <= 0.70)")  # fmt: skip
-    print(f"inference   base    {infer['base'] * 1e3:9.1f} ms   merged {infer['merged'] * 1e3:7.1f} ms   "
-          f"ratio {infer['merged'] / infer['base']:.3f} (target <= 1.02)")  # fmt: skip
-    print(f"inference   base    {infer['base'] * 1e3:9.1f} ms   unmerged {infer['unmerged'] * 1e3:5.1f} ms   "
-          f"ratio {infer['unmerged'] / infer['base']:.3f} (target <= 1.05)")  # fmt: skip
+    report("MoSA step vs full FT", "mosa", "full", step, 0.70)
+    report("merged MoSA vs base", "merged", "base", infer, 1.02)
+    report("unmerged MoSA vs base", "unmerged", "base", infer, 1.05)
 
 
 if __name__ == "__main__":

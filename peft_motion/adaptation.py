@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Any, Optional, Union
+from typing import Any
 
 import torch
 from peft import get_peft_model, set_peft_model_state_dict
@@ -41,7 +41,9 @@ class AdaptationSummary:
 
     def __str__(self) -> str:
         share = 100.0 * self.trainable / max(self.total, 1)
-        shown = ", ".join(self.modules[:4]) + (f", ... ({len(self.modules) - 4} more)" if len(self.modules) > 4 else "")
+        shown = ", ".join(self.modules[:4]) + (
+            f", ... ({len(self.modules) - 4} more)" if len(self.modules) > 4 else ""
+        )
         return (
             f"{self.method}: trainable {self.trainable:,} / {self.total:,} parameters ({share:.2f}%) "
             f"in {len(self.modules)} modules [{shown}]"
@@ -70,12 +72,14 @@ def _head_modules(model: nn.Module) -> list[str]:
     return names
 
 
-def _selected_modules(model: nn.Module, method: str, groups: Optional[list[str]]) -> list[str]:
+def _selected_modules(model: nn.Module, method: str, groups: list[str] | None) -> list[str]:
     if method == "full":
-        return [""]
+        return [name for name, _ in model.named_children()]
     if method == "encoder":
         if not isinstance(getattr(model, "encoder", None), nn.Module):
-            raise ValueError(f"method='encoder' needs a model with an `encoder` submodule; {type(model).__name__} has none.")
+            raise ValueError(
+                f"method='encoder' needs a model with an `encoder` submodule; {type(model).__name__} has none."
+            )
         return ["encoder"]
     if method == "norm":
         names = [name for name, module in model.named_modules() if isinstance(module, _NORM_TYPES)]
@@ -97,8 +101,8 @@ def prepare_for_adaptation(
     model: nn.Module,
     method: str,
     *,
-    groups: Optional[list[str]] = None,
-    extra_trainable: Optional[list[str]] = None,
+    groups: list[str] | None = None,
+    extra_trainable: list[str] | None = None,
     adapter_name: str = "default",
     verbose: bool = True,
     **config_kwargs: Any,
@@ -138,7 +142,7 @@ def prepare_for_adaptation(
             raise ValueError(f"extra_trainable names modules this model does not have: {missing}.")
         modules += extra_trainable
         biases = tuple(n for n, _ in model.named_parameters() if n == "bias" or n.endswith(".bias"))
-        _freeze_all_but(model, [m for m in modules if m], biases if method == "bias" else ())
+        _freeze_all_but(model, modules, biases if method == "bias" else ())
         if method == "full":
             for param in model.parameters():
                 param.requires_grad_(True)
@@ -159,7 +163,7 @@ _OFFICIAL_ADAPTER_KEYS = {".lora_A": ("mosa", ".mosa_A"), ".lora_B": ("mosa", ".
                           ".parallel_layer.weight": ("parallel", ".parallel_layer.weight")}  # fmt: skip
 
 
-def _read_state_dict(adapter: Union[str, os.PathLike, dict]) -> dict[str, torch.Tensor]:
+def _read_state_dict(adapter: str | os.PathLike | dict) -> dict[str, torch.Tensor]:
     if isinstance(adapter, dict):
         return dict(adapter)
     path = os.fspath(adapter)
@@ -171,7 +175,7 @@ def _read_state_dict(adapter: Union[str, os.PathLike, dict]) -> dict[str, torch.
         return load_file(path)
     state = torch.load(path, map_location="cpu", weights_only=True)
     if not isinstance(state, dict):
-        raise ValueError(f"load_official: {path!r} holds a {type(state).__name__}, expected a state dict.")
+        raise TypeError(f"load_official: {path!r} holds a {type(state).__name__}, expected a state dict.")
     return state
 
 
@@ -189,7 +193,7 @@ def _convert_official_adapter(state: dict[str, torch.Tensor], source: str) -> tu
             unknown.append(key)
     if unknown or len(methods) != 1:
         problem = f"keys that are no MoSA/PA adapter weights: {sorted(unknown)[:6]}" if unknown else (
-            f"a mix of MoSA and PA keys" if methods else "no adapter keys"
+            "a mix of MoSA and PA keys" if methods else "no adapter keys"
         )  # fmt: skip
         raise ValueError(
             f"load_official: {source} has {problem}; expected the authors' adapter file (keys ending in .lora_A / "
@@ -199,12 +203,12 @@ def _convert_official_adapter(state: dict[str, torch.Tensor], source: str) -> tu
 
 
 def load_official(
-    base: Union[str, os.PathLike, dict, nn.Module],
-    adapter: Union[str, os.PathLike, dict, None] = None,
+    base: str | os.PathLike | dict | nn.Module,
+    adapter: str | os.PathLike | dict | None = None,
     config=None,
     *,
     adapter_name: str = "default",
-    preset: Optional[str] = None,
+    preset: str | None = None,
 ):
     """Build the authors' model, optionally with their adapter, as a ``YNet``/``YNetMod`` or a ``PeftModel``.
 
@@ -232,7 +236,7 @@ def load_official(
     targets = sorted(key.removesuffix(suffix) for key in weights if key.endswith(suffix))
     for target in targets:
         if not isinstance(modules.get(target), nn.Conv2d):
-            raise ValueError(f"load_official: {source} adapts {target!r}, which is no Conv2d of this base model.")
+            raise TypeError(f"load_official: {source} adapts {target!r}, which is no Conv2d of this base model.")
     if method == "mosa":
         first = modules[targets[0]]
         r = weights[f"{targets[0]}.mosa_A"].shape[0] // first.kernel_size[0]

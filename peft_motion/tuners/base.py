@@ -20,13 +20,13 @@ import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any, ClassVar, Optional, Union
+from typing import Any, ClassVar
 
 import torch
 from peft import PeftConfig
 from peft.mapping import PEFT_TYPE_TO_CONFIG_MAPPING, PEFT_TYPE_TO_TUNER_MAPPING
 from peft.tuners.tuners_utils import BaseTuner, BaseTunerLayer, check_adapters_to_merge
-from peft.utils import PeftType, SAFETENSORS_WEIGHTS_NAME
+from peft.utils import SAFETENSORS_WEIGHTS_NAME, PeftType
 from peft.utils import register_peft_method as _peft_register_peft_method
 from peft.utils.other import AuxiliaryTrainingWrapper
 from torch import nn
@@ -60,7 +60,10 @@ def extend_peft_type(name: str) -> PeftType:
 def register_peft_method(*, name: str, config_cls: type, model_cls: type, prefix: str) -> PeftType:
     """Register a PEFT method defined outside PEFT; calling it again (re-import, reload) is a no-op."""
     peft_type = extend_peft_type(name)
-    if PEFT_TYPE_TO_TUNER_MAPPING.get(peft_type) is model_cls and PEFT_TYPE_TO_CONFIG_MAPPING.get(peft_type) is config_cls:
+    if (
+        PEFT_TYPE_TO_TUNER_MAPPING.get(peft_type) is model_cls
+        and PEFT_TYPE_TO_CONFIG_MAPPING.get(peft_type) is config_cls
+    ):
         return peft_type
     if peft_type in PEFT_TYPE_TO_TUNER_MAPPING:  # a reloaded module: replace the stale classes
         from peft.mapping import PEFT_TYPE_TO_PREFIX_MAPPING
@@ -75,7 +78,7 @@ def register_peft_method(*, name: str, config_cls: type, model_cls: type, prefix
 class GroupTargetingConfig(PeftConfig):
     """Targeting fields shared by MoSA and PA; see [`MoSAConfig`] for their documentation."""
 
-    groups: Optional[list[str]] = field(
+    groups: list[str] | None = field(
         default=None,
         metadata={
             "help": (
@@ -85,7 +88,7 @@ class GroupTargetingConfig(PeftConfig):
             )
         },
     )
-    target_modules: Optional[Union[list[str], str]] = field(
+    target_modules: list[str] | str | None = field(
         default=None,
         metadata={
             "help": (
@@ -93,14 +96,14 @@ class GroupTargetingConfig(PeftConfig):
             )
         },
     )
-    exclude_modules: Optional[Union[list[str], str]] = field(
+    exclude_modules: list[str] | str | None = field(
         default=None, metadata={"help": "Module names (list or regex) never to adapt, even if targeted."}
     )
-    modules_to_save: Optional[list[str]] = field(
+    modules_to_save: list[str] | None = field(
         default=None,
         metadata={"help": "Modules (besides the adapters) made trainable and saved with the adapter, e.g. a head."},
     )
-    target_parameters: Optional[list[str]] = field(
+    target_parameters: list[str] | None = field(
         default=None, metadata={"help": "Unused; PEFT's generic target matching reads it."}
     )
 
@@ -132,11 +135,11 @@ class GroupTargetingConfig(PeftConfig):
             )
 
     @classmethod
-    def from_pretrained(cls, pretrained_model_name_or_path: str, subfolder: Optional[str] = None, **kwargs):
+    def from_pretrained(cls, pretrained_model_name_or_path: str, subfolder: str | None = None, **kwargs):
         """Load the config, refusing one of another PEFT type, and remember its folder for the weight checks."""
         config = super().from_pretrained(pretrained_model_name_or_path, subfolder=subfolder, **kwargs)
         if not isinstance(config, cls):
-            raise ValueError(
+            raise TypeError(
                 f"The adapter config at {pretrained_model_name_or_path!r} is of PEFT type "
                 f"{getattr(config.peft_type, 'value', config.peft_type)!r}, not {cls.method_type!r}; load it with "
                 f"`{type(config).__name__}.from_pretrained` or `PeftModel.from_pretrained`."
@@ -181,7 +184,7 @@ class AdditiveTunerLayer(BaseTunerLayer):
         self._move_adapter_to_device_of_base_layer(adapter_name)
         self.set_adapter(self.active_adapters, inference_mode=inference_mode)
 
-    def merge(self, safe_merge: bool = False, adapter_names: Optional[list[str]] = None) -> None:
+    def merge(self, safe_merge: bool = False, adapter_names: list[str] | None = None) -> None:
         """Add the deltas of ``adapter_names`` (default: the active adapters) to the base weight."""
         adapter_names = check_adapters_to_merge(self, adapter_names)
         base_layer = self.get_base_layer()
@@ -256,7 +259,9 @@ class AdditiveTunerLayer(BaseTunerLayer):
             return self.base_layer(x, *args, **kwargs)
         if adapter_names is not None:
             if self.merged:
-                raise ValueError("Cannot pass `adapter_names` when there are merged adapters; call `unmerge_adapter()`.")
+                raise ValueError(
+                    "Cannot pass `adapter_names` when there are merged adapters; call `unmerge_adapter()`."
+                )
             return self._mixed_batch_forward(x, adapter_names)
         if self.merged:
             return self.base_layer(x, *args, **kwargs)
@@ -276,8 +281,8 @@ class AdditiveTuner(BaseTuner):
     Subclasses set ``prefix``, ``tuner_layer_cls`` and ``layers_mapping`` (torch layer type -> adapter layer class).
     """
 
-    target_module_mapping: dict[str, list[str]] = {}
-    layers_mapping: dict[type[nn.Module], type[AdditiveTunerLayer]]
+    target_module_mapping: ClassVar[dict[str, list[str]]] = {}
+    layers_mapping: ClassVar[dict[type[nn.Module], type[AdditiveTunerLayer]]]
 
     def _check_new_adapter_config(self, config: PeftConfig) -> None:
         super()._check_new_adapter_config(config)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Optional, Union
+from typing import Literal
 
 from ..base import GroupTargetingConfig
 
@@ -66,12 +66,12 @@ class MoSAConfig(GroupTargetingConfig):
     method_type = "MOSA"
 
     r: int = field(default=1, metadata={"help": "Rank of the update; the authors use 1 for Y-Net, 8 for the ViT."})
-    mosa_alpha: Optional[float] = field(
+    mosa_alpha: float | None = field(
         default=None,
         metadata={"help": "Scaling numerator: the update is scaled by mosa_alpha / r; None means 1 (authors' 1/r)."},
     )
     mosa_dropout: float = field(default=0.0, metadata={"help": "Dropout on the adapter input, in [0, 1)."})
-    init_weights: Union[bool, Literal["gaussian"]] = field(
+    init_weights: bool | Literal["gaussian"] = field(
         default=True,
         metadata={
             "help": (
@@ -92,7 +92,7 @@ class MoSAConfig(GroupTargetingConfig):
             )
         },
     )
-    qkv_parts: Optional[tuple[str, ...]] = field(
+    qkv_parts: tuple[str, ...] | None = field(
         default=("q", "v"),
         metadata={"help": "Parts of a fused qkv Linear that get an update (subset of q, k, v); None: whole layer."},
     )
@@ -102,7 +102,9 @@ class MoSAConfig(GroupTargetingConfig):
         if isinstance(self.r, bool) or not isinstance(self.r, int) or self.r <= 0:
             raise ValueError(f"`r` must be a positive integer (the adapter rank, e.g. 1 or 3), got {self.r!r}.")
         if self.mosa_alpha is not None and not self.mosa_alpha > 0:
-            raise ValueError(f"`mosa_alpha` must be > 0, or None for the authors' scaling 1/r; got {self.mosa_alpha!r}.")
+            raise ValueError(
+                f"`mosa_alpha` must be > 0, or None for the authors' scaling 1/r; got {self.mosa_alpha!r}."
+            )
         if not 0.0 <= self.mosa_dropout < 1.0:
             raise ValueError(f"`mosa_dropout` must be in [0, 1), got {self.mosa_dropout!r}.")
         if self.init_weights not in (True, False, "gaussian"):

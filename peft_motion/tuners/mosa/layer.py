@@ -28,8 +28,8 @@ class MoSALayer(AdditiveTunerLayer):
     adapter_layer_names: tuple[str, ...] = ("mosa_A", "mosa_B")
     other_param_names: tuple[str, ...] = ("r", "scaling", "mosa_dropout")
 
-    def __init__(self, base_layer: nn.Module, **kwargs) -> None:
-        super().__init__(base_layer, **kwargs)
+    def __init__(self, base_layer: nn.Module) -> None:
+        super().__init__(base_layer)
         self.mosa_A = nn.ParameterDict({})
         self.mosa_B = nn.ParameterDict({})
         self.mosa_dropout = nn.ModuleDict({})
@@ -65,7 +65,6 @@ class MoSALayer(AdditiveTunerLayer):
         return isinstance(dropout, nn.Dropout) and dropout.training
 
 
-
 class Conv2d(nn.Module, MoSALayer):
     """MoSA on an ``nn.Conv2d`` (both layouts; several adapters may use different layouts)."""
 
@@ -77,9 +76,9 @@ class Conv2d(nn.Module, MoSALayer):
 
     other_param_names = MoSALayer.other_param_names + ("conv_layout",)
 
-    def __init__(self, base_layer: nn.Module, adapter_name: str, config: MoSAConfig, module_name: str = "", **kwargs):
+    def __init__(self, base_layer: nn.Module, adapter_name: str, config: MoSAConfig, module_name: str = ""):
         super().__init__()
-        MoSALayer.__init__(self, base_layer, **kwargs)
+        MoSALayer.__init__(self, base_layer)
         self.module_name = module_name
         self.conv_layout: dict[str, str] = {}
         self._active_adapter = adapter_name
@@ -146,9 +145,9 @@ class Linear(nn.Module, MoSALayer):
 
     other_param_names = MoSALayer.other_param_names + ("qkv_parts",)
 
-    def __init__(self, base_layer: nn.Module, adapter_name: str, config: MoSAConfig, module_name: str = "", **kwargs):
+    def __init__(self, base_layer: nn.Module, adapter_name: str, config: MoSAConfig, module_name: str = ""):
         super().__init__()
-        MoSALayer.__init__(self, base_layer, **kwargs)
+        MoSALayer.__init__(self, base_layer)
         self.module_name = module_name
         self.qkv_parts: dict[str, tuple[int, ...] | None] = {}
         self._active_adapter = adapter_name

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from torch import nn
 
 from ..base import AdditiveTuner
@@ -33,4 +35,4 @@ class MoSAModel(AdditiveTuner):
 
     prefix: str = "mosa_"
     tuner_layer_cls = MoSALayer
-    layers_mapping: dict[type[nn.Module], type[MoSALayer]] = {nn.Conv2d: Conv2d, nn.Linear: Linear}
+    layers_mapping: ClassVar[dict[type[nn.Module], type[MoSALayer]]] = {nn.Conv2d: Conv2d, nn.Linear: Linear}

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator, Sequence
-from typing import Optional
 
 from peft.tuners.tuners_utils import BaseTunerLayer
 from peft.utils.other import AuxiliaryTrainingWrapper
@@ -42,7 +41,7 @@ GROUP_PATTERNS: dict[str, dict[str, str]] = {
 DEFAULT_GROUPS: dict[str, list[str]] = {"ynet": ["encoder"], "ynet_mod": ["encoder"], "vit": ["attention_qv"]}
 
 
-def model_family(model: nn.Module, model_config: Optional[dict] = None) -> tuple[Optional[str], str]:
+def model_family(model: nn.Module, model_config: dict | None = None) -> tuple[str | None, str]:
     """Return ``(family, prefix)``: the preset family of ``model`` and the dotted path its presets live under."""
     if model_config is None:
         config = getattr(model, "config", None)
@@ -52,7 +51,7 @@ def model_family(model: nn.Module, model_config: Optional[dict] = None) -> tuple
         return model_type, ""
     try:
         from timm.models.vision_transformer import VisionTransformer
-    except Exception:  # timm missing or broken (a CUDA torchvision on a CPU torch raises RuntimeError)
+    except Exception:  # noqa: BLE001 -- timm missing or broken (a CUDA torchvision on a CPU torch raises RuntimeError)
         return None, ""
     for name, module in model.named_modules():
         if isinstance(module, VisionTransformer):
@@ -73,7 +72,7 @@ def iter_adaptable_layers(model: nn.Module, layer_types: tuple[type, ...]) -> It
             yield name, module
 
 
-def _group_regex(family: str, prefix: str, group: str) -> Optional[str]:
+def _group_regex(family: str, prefix: str, group: str) -> str | None:
     for key, pattern in GROUP_PATTERNS[family].items():
         key_regex = re.escape(key).replace(re.escape("{N}"), r"(\d+)")
         match = re.fullmatch(key_regex, group)
@@ -98,7 +97,7 @@ def valid_groups(model: nn.Module, family: str, prefix: str, layer_types: tuple[
     return groups
 
 
-def _family_or_raise(model: nn.Module, model_config: Optional[dict]) -> tuple[str, str]:
+def _family_or_raise(model: nn.Module, model_config: dict | None) -> tuple[str, str]:
     family, prefix = model_family(model, model_config)
     if family is None:
         model_type = (model_config or {}).get("model_type", "custom")
@@ -119,8 +118,8 @@ def _check_group(model, family, prefix, group, layer_types) -> str:
 
 def resolve_groups(
     model: nn.Module,
-    model_config: Optional[dict],
-    groups: Optional[Sequence[str]],
+    model_config: dict | None,
+    groups: Sequence[str] | None,
     layer_types: tuple[type, ...],
 ) -> tuple[list[str], list[str]]:
     """Return ``(layer names, groups)``: the adaptable layers covered by ``groups`` (default: the family's defaults).

@@ -43,6 +43,6 @@ class ParallelConfig(GroupTargetingConfig):
     def __post_init__(self):
         super().__post_init__()
         if not isinstance(self.init_weights, bool):
-            raise ValueError(f"`init_weights` must be True or False, got {self.init_weights!r}.")
+            raise TypeError(f"`init_weights` must be True or False, got {self.init_weights!r}.")
         if self.target_parameters is not None:
             raise ValueError("PA adapts modules, not parameters: leave `target_parameters` as None.")

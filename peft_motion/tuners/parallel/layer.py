@@ -21,8 +21,8 @@ class ParallelLayer(AdditiveTunerLayer):
     adapter_layer_names: tuple[str, ...] = ("parallel_layer",)
     other_param_names: tuple[str, ...] = ()
 
-    def __init__(self, base_layer: nn.Module, **kwargs) -> None:
-        super().__init__(base_layer, **kwargs)
+    def __init__(self, base_layer: nn.Module) -> None:
+        super().__init__(base_layer)
         self.parallel_layer = nn.ModuleDict({})
 
 
@@ -32,9 +32,9 @@ class Conv2d(nn.Module, ParallelLayer):
     # nn.Module comes first in the MRO (PEFT's convention), so its placeholder forward would shadow the mixin's
     forward = AdditiveTunerLayer.forward
 
-    def __init__(self, base_layer: nn.Module, adapter_name: str, config: ParallelConfig, module_name: str = "", **kw):
+    def __init__(self, base_layer: nn.Module, adapter_name: str, config: ParallelConfig, module_name: str = ""):
         super().__init__()
-        ParallelLayer.__init__(self, base_layer, **kw)
+        ParallelLayer.__init__(self, base_layer)
         self.module_name = module_name
         self._active_adapter = adapter_name
         self.update_layer(adapter_name, config, inference_mode=config.inference_mode)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from torch import nn
 
 from ..base import AdditiveTuner
@@ -29,4 +31,4 @@ class ParallelModel(AdditiveTuner):
 
     prefix: str = "parallel_"
     tuner_layer_cls = ParallelLayer
-    layers_mapping: dict[type[nn.Module], type[ParallelLayer]] = {nn.Conv2d: Conv2d}
+    layers_mapping: ClassVar[dict[type[nn.Module], type[ParallelLayer]]] = {nn.Conv2d: Conv2d}
