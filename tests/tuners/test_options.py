@@ -1,0 +1,74 @@
+"""Config options beyond the battery: bias training, modules_to_save, Gaussian init, several adapters' layouts."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from cases import tiny_ynet, ynet_inputs
+from peft import PeftModel, get_peft_model
+from safetensors.torch import load_file
+
+from peft_motion import MoSAConfig
+
+
+def trainable_names(model) -> set[str]:
+    return {name for name, p in model.named_parameters() if p.requires_grad}
+
+
+def test_bias_mosa_only_trains_and_saves_the_adapted_layers_biases(tmp_path):
+    model = get_peft_model(tiny_ynet(), MoSAConfig(groups=["stage0"], bias="mosa_only"))
+    biases = {name for name in trainable_names(model) if name.endswith("bias")}
+    assert biases == {"base_model.model.encoder.stages.0.0.base_layer.bias"}
+    model.save_pretrained(tmp_path)
+    assert "base_model.model.encoder.stages.0.0.base_layer.bias" in load_file(tmp_path / "adapter_model.safetensors")
+
+
+def test_bias_all_trains_every_bias_like_the_authors_vit_setting():
+    model = get_peft_model(tiny_ynet(), MoSAConfig(groups=["stage0"], bias="all"))
+    all_biases = {name for name, _ in model.named_parameters() if name.endswith(".bias")}
+    assert all_biases and all_biases <= trainable_names(model)
+
+
+def test_only_one_adapter_may_train_biases():
+    model = get_peft_model(tiny_ynet(), MoSAConfig(groups=["stage0"], bias="all"))
+    with pytest.raises(ValueError, match="only 1 adapter with bias"):
+        model.add_adapter("other", MoSAConfig(groups=["stage1"]))
+
+
+def test_modules_to_save_are_trained_saved_and_restored(tmp_path):
+    torch.manual_seed(0)
+    config = MoSAConfig(groups=["encoder"], modules_to_save=["goal_decoder.predictor"], init_weights=False)
+    model = get_peft_model(tiny_ynet(), config)
+    assert any("goal_decoder.predictor" in name for name in trainable_names(model))
+    with torch.no_grad():
+        model.base_model.model.goal_decoder.predictor.modules_to_save["default"].bias.add_(1.0)
+    model.eval()
+    inputs = ynet_inputs(torch.Generator().manual_seed(1))
+    expected = model(*inputs).goal_logits
+    model.save_pretrained(tmp_path)
+    torch.manual_seed(0)
+    loaded = PeftModel.from_pretrained(tiny_ynet(), tmp_path).eval()
+    torch.testing.assert_close(loaded(*inputs).goal_logits, expected)
+
+
+def test_gaussian_init_draws_a_with_std_one_over_r_and_keeps_identity():
+    torch.manual_seed(0)
+    model = get_peft_model(tiny_ynet(), MoSAConfig(r=4, groups=["encoder"], init_weights="gaussian"))
+    a = torch.cat([p.flatten() for n, p in model.named_parameters() if "mosa_A" in n])
+    b = torch.cat([p.flatten() for n, p in model.named_parameters() if "mosa_B" in n])
+    assert a.std().item() == pytest.approx(0.25, rel=0.1)
+    assert torch.count_nonzero(b) == 0
+
+
+def test_adapters_with_different_layouts_share_a_layer():
+    model = get_peft_model(tiny_ynet(), MoSAConfig(groups=["stage0"], init_weights=False))
+    model.add_adapter("factorized", MoSAConfig(groups=["stage0"], conv_layout="factorized", init_weights=False))
+    layer = model.base_model.model.encoder.stages[0][0]
+    assert layer.conv_layout == {"default": "kernel", "factorized": "factorized"}
+    assert layer.mosa_A["factorized"].ndim == 4 and layer.mosa_A["default"].ndim == 2
+    model.eval()
+    inputs = ynet_inputs(torch.Generator().manual_seed(1))
+    model.set_adapter("factorized")
+    unmerged = model(*inputs).goal_logits
+    model.merge_adapter()
+    torch.testing.assert_close(model(*inputs).goal_logits, unmerged, rtol=1e-4, atol=1e-5)
