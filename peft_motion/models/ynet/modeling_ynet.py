@@ -197,9 +197,9 @@ class YNetPreTrainedModel(PreTrainedModel):
 
     def _template(self, kind: str, like: Tensor) -> Tensor:
         cfg = self.config
-        key = (kind, like.device, like.dtype)
+        size = cfg.heatmap_template_size
+        key = (kind, size, cfg.kernel_length, cfg.kernel_sigma, like.device, like.dtype)
         if key not in self._templates:
-            size = cfg.heatmap_template_size
             template = (
                 distance_template(size)
                 if kind == "distance"
