@@ -119,3 +119,9 @@ def test_safetensors_checkpoint_loads(tmp_path):
     save_file({k: v.contiguous() for k, v in model.state_dict().items()}, path)
     loaded = YNetMod.from_official_checkpoint(path, preset="sdd_shortterm")
     assert all(torch.equal(loaded.state_dict()[k], v) for k, v in model.state_dict().items())
+
+
+def test_config_of_the_wrong_class_is_rejected():
+    state = _authors_layout(tiny_model("ynet_mod"))
+    with pytest.raises(TypeError, match="config must be a YNetModConfig"):
+        YNetMod.from_official_checkpoint(state, config=tiny_model("ynet").config)
