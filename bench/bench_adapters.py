@@ -7,7 +7,8 @@ Measures, on the authors' short-term Y-Net (batch 10 agents of one 256x256 scene
 - MoSA inference merged (``merge_adapter``) and unmerged against the base model's forward.
 
 Each round times every variant once, in a shuffled order, so that load drift hits all of them alike; the report
-gives best-of and median ratios.
+gives best-of and median ratios. On CPU the clock is the process's CPU time (with ``--threads 1`` that is the work
+done, nearly independent of other load on a shared machine); on CUDA it is wall time after synchronising.
 
     python bench/bench_adapters.py [--batch 10] [--size 256] [--repeats 5] [--device cpu] [--threads N]
 """
@@ -49,6 +50,8 @@ def interleaved_timings(fns: dict[str, callable], repeats: int, device: torch.de
     """Run each fn once to warm up, then ``repeats`` rounds of all of them in a shuffled order; seconds per run."""
     for fn in fns.values():
         fn()
+    # On CPU, the process's CPU time: other load on a shared machine then hardly changes the numbers.
+    clock = time.process_time if device.type == "cpu" else time.perf_counter
     order = random.Random(0)
     times = {name: [] for name in fns}
     for _ in range(repeats):
@@ -56,10 +59,10 @@ def interleaved_timings(fns: dict[str, callable], repeats: int, device: torch.de
         order.shuffle(names)
         for name in names:
             synchronize(device)
-            start = time.perf_counter()
+            start = clock()
             fns[name]()
             synchronize(device)
-            times[name].append(time.perf_counter() - start)
+            times[name].append(clock() - start)
     return times
 
 
@@ -73,6 +76,29 @@ def report(label: str, ours: str, reference: str, times: dict[str, list[float]],
         f"ratio best {best[ours] / best[reference]:.3f}  median {median[ours] / median[reference]:.3f}  "
         f"(target <= {target:.2f})"
     )
+
+
+def conv_forms(config: YNetConfig, batch: int, size: int, rank: int, repeats: int, device: torch.device) -> dict:
+    """Forward + backward of the first encoder conv adapted two ways: one conv with ``W + delta`` (what MoSA's kernel
+    layout does) against the base conv plus a second conv with ``delta``; the frozen ``W`` needs no gradient."""
+    torch.manual_seed(0)
+    c_in, c_out, k = config.semantic_classes + config.obs_len, config.encoder_channels[0], 3
+    x = torch.randn(batch, c_in, size, size, device=device)
+    weight = torch.randn(c_out, c_in, k, k, device=device)
+    lora_a = torch.randn(rank * k, c_in * k, device=device, requires_grad=True)
+    lora_b = torch.randn(c_out * k, rank * k, device=device, requires_grad=True)
+
+    def folded():
+        delta = (lora_b @ lora_a).view(weight.shape) / rank
+        torch.nn.functional.conv2d(x, weight + delta, padding=1).sum().backward()
+
+    def two_convs():
+        delta = (lora_b @ lora_a).view(weight.shape) / rank
+        (
+            torch.nn.functional.conv2d(x, weight, padding=1) + torch.nn.functional.conv2d(x, delta, padding=1)
+        ).sum().backward()
+
+    return interleaved_timings({"folded": folded, "two_convs": two_convs}, repeats, device)
 
 
 def main() -> None:
@@ -124,12 +150,15 @@ def main() -> None:
 
     trainable = sum(p.numel() for p in mosa.parameters() if p.requires_grad)
     print(
-        f"device={device} threads={torch.get_num_threads()} batch={args.batch} size={args.size} "
+        f"device={device} clock={'process CPU time' if device.type == 'cpu' else 'wall'} "
+        f"threads={torch.get_num_threads()} batch={args.batch} size={args.size} "
         f"repeats={args.repeats} MoSA r={args.rank} on 9 encoder convs ({trainable:,} trainable)"
     )
     report("MoSA step vs full FT", "mosa", "full", step, 0.70)
     report("merged MoSA vs base", "merged", "base", infer, 1.02)
     report("unmerged MoSA vs base", "unmerged", "base", infer, 1.05)
+    forms = conv_forms(config, args.batch, args.size, args.rank, args.repeats, device)
+    report("conv(W+dW) vs two convs", "folded", "two_convs", forms, 1.0)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 
 import torch
 from peft import PeftConfig
-from peft.mapping import PEFT_TYPE_TO_CONFIG_MAPPING, PEFT_TYPE_TO_TUNER_MAPPING
+from peft.mapping import PEFT_TYPE_TO_CONFIG_MAPPING, PEFT_TYPE_TO_PREFIX_MAPPING, PEFT_TYPE_TO_TUNER_MAPPING
 from peft.tuners.tuners_utils import BaseTuner, BaseTunerLayer, check_adapters_to_merge
 from peft.utils import SAFETENSORS_WEIGHTS_NAME, PeftType
 from peft.utils import register_peft_method as _peft_register_peft_method
@@ -46,7 +46,7 @@ def extend_peft_type(name: str) -> PeftType:
     member._name_ = upper
     member._value_ = upper
     member.__objclass__ = PeftType
-    if hasattr(PeftType(PeftType._member_names_[0]), "_sort_order_"):
+    if hasattr(next(iter(PeftType)), "_sort_order_"):  # Python >= 3.11
         member._sort_order_ = len(PeftType._member_names_)
     # Class attribute first: EnumType.__setattr__ refuses names already in _member_map_, and Python >= 3.12 no
     # longer falls back to _member_map_ for attribute access.
@@ -66,8 +66,6 @@ def register_peft_method(*, name: str, config_cls: type, model_cls: type, prefix
     ):
         return peft_type
     if peft_type in PEFT_TYPE_TO_TUNER_MAPPING:  # a reloaded module: replace the stale classes
-        from peft.mapping import PEFT_TYPE_TO_PREFIX_MAPPING
-
         for mapping in (PEFT_TYPE_TO_CONFIG_MAPPING, PEFT_TYPE_TO_TUNER_MAPPING, PEFT_TYPE_TO_PREFIX_MAPPING):
             mapping.pop(peft_type, None)
     _peft_register_peft_method(name=name, config_cls=config_cls, model_cls=model_cls, prefix=prefix)
