@@ -20,7 +20,7 @@ import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import torch
 from peft import PeftConfig
@@ -153,15 +153,15 @@ class AdditiveTunerLayer(BaseTunerLayer):
 
     Subclasses define ``adapter_layer_names`` (the first one is the per-adapter container used to list adapters),
     ``get_delta_weight(adapter)`` (the delta in the base weight's shape, scaling included) and
-    ``adapter_forward(x, adapter)`` (the delta's contribution to the output for input ``x``). They may override
-    ``_adapted_forward`` with a fused computation.
+    ``adapter_forward(x, adapter)`` (the delta's contribution to the output for input ``x``). Where the delta may
+    be folded into the base weight for the forward (``foldable``), ``forward_with_weight`` runs the base layer's
+    operation with another weight: one op instead of two.
     """
 
-    def __init__(self, base_layer: nn.Module, **kwargs) -> None:
+    def __init__(self, base_layer: nn.Module) -> None:
         self.base_layer = base_layer
         self._disable_adapters = False
         self.merged_adapters = []
-        self.kwargs = kwargs
 
     @property
     def _adapter_container(self):
@@ -249,23 +249,20 @@ class AdditiveTunerLayer(BaseTunerLayer):
             result = result.index_add(0, rows, delta)
         return result
 
-    def forward(self, x: torch.Tensor, *args: Any, **kwargs: Any) -> torch.Tensor:
-        adapter_names = kwargs.pop("adapter_names", None)
+    def forward(self, x: torch.Tensor, adapter_names: list[str] | None = None) -> torch.Tensor:
         if self.disable_adapters:
             if self.merged:
                 self.unmerge()
-            return self.base_layer(x, *args, **kwargs)
+            return self.base_layer(x)
         if adapter_names is not None:
             if self.merged:
                 raise ValueError(
                     "Cannot pass `adapter_names` when there are merged adapters; call `unmerge_adapter()`."
                 )
             return self._mixed_batch_forward(x, adapter_names)
-        if self.merged:
-            return self.base_layer(x, *args, **kwargs)
         adapters = [a for a in self.active_adapters if a in self._adapter_container]
-        if not adapters:
-            return self.base_layer(x, *args, **kwargs)
+        if self.merged or not adapters:
+            return self.base_layer(x)
         return self._adapted_forward(x, adapters)
 
 
