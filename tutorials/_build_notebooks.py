@@ -58,8 +58,49 @@ QUICKSTART = [
 ]
 
 
+DATA_TOUR = [
+    ("md", "# The data: real formats in, batches out\n\nA synthetic style-shift world written in the Stanford Drone "
+     "Dataset format, read back by the same reader as the real videos; scene maps, crops and the batch the models "
+     "consume; the real SDD videos and the Level 5 scene when `PEFT_MOTION_DATA_ROOT` (default `../shared/data`) "
+     "holds them."),
+    ("code", "import os, tempfile\nfrom pathlib import Path\n\nimport numpy as np\nimport torch\n\n"
+     "from peft_motion.data import SceneMaps, TrajectoryCollator, TrajectoryDataset, sdd, synthetic\n\n"
+     "world = Path(tempfile.mkdtemp()) / \"world\"\npaths = synthetic.write_world(world, seed=0)\n"
+     "sorted(p.name for p in paths[\"sdd\"].iterdir())"),
+    ("md", "Short-term windows (every 12th frame of the 30 fps video, 8 observed + 12 future positions), per scene and label."),
+    ("code", "windows = sdd.load_windows(paths[\"sdd\"], cache_dir=None)\nprint(len(windows), \"windows\")\n"
+     "for (scene, label), n in sorted(windows.counts().items()):\n    print(f\"{scene:>16} {label:<11} {n}\")"),
+    ("code", "speeds = {label: windows.avg_speed[windows.label == label].mean() for label in (\"Pedestrian\", \"Biker\")}\n"
+     "print({k: round(float(v), 2) for k, v in speeds.items()}, \"px/frame: the style shift the adapters must learn\")"),
+    ("md", "## Samples and batches\n\nScene maps come from the label masks (one-hot over 6 classes) at resize 0.25; "
+     "crop mode cuts a 128×128 window around the last observed position."),
+    ("code", "bikers = np.flatnonzero(windows.label == \"Biker\")[:8]\n"
+     "scene_maps = SceneMaps.sdd(paths[\"sdd\"], windows.scene_id[bikers], resize_factor=0.25)\n"
+     "dataset = TrajectoryDataset(windows, scene_maps, indices=bikers, crop_size=128)\n"
+     "batch = TrajectoryCollator(template_size=256)([dataset[i] for i in range(4)])\n"
+     "{key: tuple(value.shape) for key, value in batch.items()}"),
+    ("code", "import matplotlib\nmatplotlib.use(\"Agg\")\nimport matplotlib.pyplot as plt\n\n"
+     "fig, axes = plt.subplots(1, 2, figsize=(8, 4))\naxes[0].imshow(batch[\"scene\"][0].argmax(0), cmap=\"tab10\")\n"
+     "axes[0].plot(*batch[\"observed\"][0].T, \"w.-\", label=\"observed\")\naxes[0].plot(*batch[\"future\"][0].T, \"r.-\", label=\"future\")\n"
+     "axes[0].legend(); axes[0].set_title(\"semantic crop\")\naxes[1].imshow(batch[\"observed_maps\"][0, -1]); axes[1].set_title(\"last observed distance map\")\n"
+     "fig.tight_layout()"),
+    ("md", "## Real data\n\nThe same reader on the real SDD videos, and a Level 5 raster (skipped when the data is absent)."),
+    ("code", "data_root = Path(os.environ.get(\"PEFT_MOTION_DATA_ROOT\", \"../../shared/data\"))\n"
+     "if (data_root / \"sdd\").is_dir():\n    real = sdd.load_windows(data_root / \"sdd\", scenes=[\"deathCircle\"], cache_dir=None)\n"
+     "    print(len(real), \"real deathCircle windows:\", dict(zip(*np.unique(real.label, return_counts=True))))\n"
+     "else:\n    print(f\"no SDD data under {data_root} (set PEFT_MOTION_DATA_ROOT)\")"),
+    ("code", "zarr_path = data_root / \"l5\" / \"single_scene.zarr\"\nif zarr_path.is_dir():\n"
+     "    import warnings\n    from peft_motion.data.l5 import L5RasterDataset\n\n    with warnings.catch_warnings():\n"
+     "        warnings.simplefilter(\"ignore\")  # no semantic map here: zeros, with a warning\n"
+     "        item = L5RasterDataset(zarr_path, history_num_frames=0)[50]\n"
+     "    print({k: tuple(v.shape) for k, v in item.items() if hasattr(v, \"shape\")})\n"
+     "    plt.figure(figsize=(3, 3)); plt.imshow(item[\"image\"][3:].sum(0)); plt.title(\"agents + ego boxes\")\n"
+     "else:\n    print(f\"no Level 5 scene under {data_root}\")"),
+]
+
+
 def main() -> None:
-    notebooks = {"01_quickstart_mosa.ipynb": QUICKSTART}
+    notebooks = {"01_quickstart_mosa.ipynb": QUICKSTART, "02_data_tour.ipynb": DATA_TOUR}
     for name, cells in notebooks.items():
         nbformat.write(_notebook(cells), HERE / name)
         print("wrote", HERE / name)
