@@ -120,7 +120,8 @@ from peft_motion import {model_cls.__name__}
 
 config = AutoConfig.from_pretrained("model_zoo/{name}")
 model = {model_cls.__name__}.from_official_checkpoint("{example}", config=config)
-model.save_pretrained("converted/{name}")  # config.json + model.safetensors; then AutoModel.from_pretrained(...)
+# writes config.json + model.safetensors, loadable with AutoModel.from_pretrained
+model.save_pretrained("converted/{name}")
 ```
 
 `from_official_checkpoint` reads plain state dicts only (`torch.load(weights_only=True)`); a whole pickled module
