@@ -153,6 +153,7 @@ def test_add_set_and_delete_adapters(case):
 def test_mixed_batch_routes_each_sample_to_its_adapter(case):
     model = trained_like(case)
     model.add_adapter("other", case.config(init_weights=False))
+    model.eval()  # PEFT versions differ in the training mode they give a newly added adapter
     inputs = case.inputs()
     expected = {}
     for name in ("default", "other"):

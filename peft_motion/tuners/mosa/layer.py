@@ -54,7 +54,8 @@ class MoSALayer(AdditiveTunerLayer):
         self.mosa_B[adapter_name] = nn.Parameter(b)
         self.r[adapter_name] = config.r
         self.scaling[adapter_name] = config.scaling
-        self.mosa_dropout[adapter_name] = nn.Dropout(config.mosa_dropout) if config.mosa_dropout > 0 else nn.Identity()
+        dropout = nn.Dropout(config.mosa_dropout) if config.mosa_dropout > 0 else nn.Identity()
+        self.mosa_dropout[adapter_name] = dropout.train(self.training)  # a new adapter follows the layer's mode
         self._finish_update(adapter_name, inference_mode)
 
     def _update_layout(self, adapter_name: str, config: MoSAConfig) -> None:
