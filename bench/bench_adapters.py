@@ -10,7 +10,8 @@ Each round times every variant once, in a shuffled order, so that load drift hit
 gives best-of and median ratios. On CPU the clock is the process's CPU time (with ``--threads 1`` that is the work
 done, nearly independent of other load on a shared machine); on CUDA it is wall time after synchronising.
 
-    python bench/bench_adapters.py [--batch 10] [--size 256] [--repeats 5] [--device cpu] [--threads N]
+    python bench/bench_adapters.py [--batch 10] [--size 256] [--repeats 5] [--infer-repeats 15] [--device cpu]
+        [--threads N]
 """
 
 from __future__ import annotations
@@ -105,7 +106,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=10)
     parser.add_argument("--size", type=int, default=256)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=5, help="rounds of the training-step comparison")
+    parser.add_argument("--infer-repeats", type=int, default=15, help="rounds of the (cheaper) inference comparisons")
     parser.add_argument("--rank", type=int, default=1)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
@@ -144,7 +146,7 @@ def main() -> None:
                 "unmerged": lambda: served(**inputs),
                 "merged": lambda: merged(**inputs),
             },
-            args.repeats,
+            args.infer_repeats,
             device,
         )
 
@@ -152,12 +154,12 @@ def main() -> None:
     print(
         f"device={device} clock={'process CPU time' if device.type == 'cpu' else 'wall'} "
         f"threads={torch.get_num_threads()} batch={args.batch} size={args.size} "
-        f"repeats={args.repeats} MoSA r={args.rank} on 9 encoder convs ({trainable:,} trainable)"
+        f"repeats={args.repeats}/{args.infer_repeats} MoSA r={args.rank} on 9 encoder convs ({trainable:,} trainable)"
     )
     report("MoSA step vs full FT", "mosa", "full", step, 0.70)
     report("merged MoSA vs base", "merged", "base", infer, 1.02)
     report("unmerged MoSA vs base", "unmerged", "base", infer, 1.05)
-    forms = conv_forms(config, args.batch, args.size, args.rank, args.repeats, device)
+    forms = conv_forms(config, args.batch, args.size, args.rank, args.infer_repeats, device)
     report("conv(W+dW) vs two convs", "folded", "two_convs", forms, 1.0)
 
 
