@@ -135,7 +135,7 @@ def topk_displacement_errors(trajectories, goals, future, pixel_scale=None) -> d
     Returns a dict of (B,) arrays/tensors: ``min_ade_{K}``, ``min_fde_{K}`` (authors' convention) and
     ``min_joint_ade_{K}``, ``min_joint_fde_{K}`` (joint best-of-K).
     """
-    pred_t, gt_t, _ = _checked_pred_gt(trajectories, future)
+    pred_t, _, _ = _checked_pred_gt(trajectories, future)
     num_samples = pred_t.shape[1]
     goals_t, _ = _to_tensor(goals, "goals")
     if goals_t.shape[:2] != pred_t.shape[:2]:

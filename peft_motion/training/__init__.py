@@ -1,1 +1,24 @@
-"""TODO."""
+"""Training and the paper's protocol: ``MotionTrainer``, experiment configs, the benchmark and its tables."""
+
+from .config import ConfigError, ExperimentConfig, load_experiment_config
+from .protocol import BenchmarkResult, plan_runs, plot_adaptation, run_benchmark
+from .results import GENERALIZATION, ResultsLog, write_tables
+from .trainer import LR_SCHEDULES, MotionTrainer, early_stopping, motion_training_arguments
+
+
+__all__ = [
+    "GENERALIZATION",
+    "LR_SCHEDULES",
+    "BenchmarkResult",
+    "ConfigError",
+    "ExperimentConfig",
+    "MotionTrainer",
+    "ResultsLog",
+    "early_stopping",
+    "load_experiment_config",
+    "motion_training_arguments",
+    "plan_runs",
+    "plot_adaptation",
+    "run_benchmark",
+    "write_tables",
+]

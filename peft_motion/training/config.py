@@ -17,8 +17,8 @@ from typing import Any
 import yaml
 
 from peft_motion.adaptation import METHODS as ADAPTATION_METHODS
-from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 from peft_motion.training.trainer import LR_SCHEDULES
+from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 
 
 __all__ = [
@@ -145,6 +145,7 @@ class ExperimentConfig:
     evaluation: EvaluationConfig
     show_progress: bool = True
     torch_threads: int | None = None
+    workers: int = 1
 
     @property
     def data_root(self) -> Path:
@@ -238,7 +239,8 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(raw).__name__}")
     for section, values in (overrides or {}).items():
         raw[section] = {**(raw.get(section) or {}), **values} if isinstance(values, dict) else values
-    known = {"name", "output_dir", "data", "model", "pretrain", "adapt", "evaluation", "show_progress", "torch_threads"}
+    known = {"name", "output_dir", "data", "model", "pretrain", "adapt", "evaluation", "show_progress", "torch_threads",
+             "workers"}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ConfigError(f"{path}: unknown top-level keys {unknown}; valid: {sorted(known)}")
@@ -259,6 +261,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         evaluation=_build(EvaluationConfig, raw.get("evaluation"), path, "evaluation"),
         show_progress=bool(raw.get("show_progress", True)),
         torch_threads=raw.get("torch_threads"),
+        workers=int(raw.get("workers", 1)),
     )
     _check_train(config.pretrain, path, "pretrain")
     _check_train(config.adapt, path, "adapt")

@@ -197,7 +197,7 @@ def adapt(
     start = time.perf_counter()
     set_seed(seed)
     model = load_model(config, pretrained or pretrained_checkpoint(config))
-    model, summary = prepare_for_adaptation(model, method.method, **method.options)
+    model, summary = prepare_for_adaptation(model, method.method, verbose=config.show_progress, **method.options)
     trainer = train(
         model,
         data.target_subset(n_target, seed),

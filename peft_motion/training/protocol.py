@@ -8,7 +8,7 @@ few target test scenes before and after one adaptation run. Under ``torchrun`` e
 loop (each Trainer spans all of them); only the main process writes.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -57,8 +57,54 @@ def _ensure_pretrained(config: ExperimentConfig, data) -> Path:
     return pretrain(config, data)
 
 
+def _run_one(config: ExperimentConfig, data, run: tuple[str, int, int], pretrained: Path) -> dict:
+    method, n_target, seed = run
+    run_dir = config.output_dir / "runs" / method / f"n{n_target}" / f"seed{seed}"
+    if method == GENERALIZATION:
+        metrics, total = generalization_error(config, data, seed, run_dir, pretrained)
+        return {"method": method, "n_target": 0, "seed": seed, "metrics": metrics, "trainable": 0, "total": total}
+    return adapt(config, data, config.method(method), n_target, seed, run_dir, pretrained).record()
+
+
+_WORKER = {}
+
+
+def _worker_setup(config: ExperimentConfig, pretrained: Path) -> None:
+    from peft_motion.training.data import build_experiment_data
+
+    from transformers.utils import logging
+
+    torch.set_num_threads(config.torch_threads or 1)
+    config = replace(config, show_progress=False)  # the main process shows one bar over the runs
+    logging.disable_progress_bar()
+    _WORKER.update(config=config, data=build_experiment_data(config, model_config(config)), pretrained=pretrained)
+
+
+def _worker_run(run: tuple[str, int, int]) -> dict:
+    return _run_one(_WORKER["config"], _WORKER["data"], run, _WORKER["pretrained"])
+
+
+def _records(config: ExperimentConfig, data, pending: list, pretrained: Path, workers: int):
+    """Yield each pending run's record as it finishes, in this process or in ``workers`` worker processes."""
+    if workers <= 1:
+        for run in pending:
+            yield _run_one(config, data, run, pretrained)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_setup, initargs=(config, pretrained)) as pool:
+        for future in as_completed([pool.submit(_worker_run, run) for run in pending]):
+            yield future.result()
+
+
 def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> BenchmarkResult:
-    """Run (or finish) the benchmark of ``config`` and write its tables."""
+    """Run (or finish) the benchmark of ``config`` and write its tables.
+
+    With ``config.workers > 1`` (single-process launches only) the runs are spread over that many worker
+    processes, each with ``torch_threads`` threads; the main process alone appends to the log.
+    """
     from peft_motion.training.data import build_experiment_data
 
     state = PartialState()
@@ -67,20 +113,18 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     log = ResultsLog(config.output_dir / "results.jsonl")
     done = log.load() if resume else {}
     pending = [run for run in plan_runs(config) if run_id(*run) not in done]
+    workers = min(config.workers, len(pending)) if state.num_processes == 1 else 1
     progress = tqdm(
-        pending, desc=f"benchmark {config.name}", unit="run", disable=not config.show_progress or not state.is_main_process
+        total=len(pending), desc=f"benchmark {config.name}", unit="run",
+        disable=not config.show_progress or not state.is_main_process,
     )
-    for method, n_target, seed in progress:
-        progress.set_postfix_str(run_id(method, n_target, seed))
-        run_dir = config.output_dir / "runs" / method / f"n{n_target}" / f"seed{seed}"
-        if method == GENERALIZATION:
-            metrics, total = generalization_error(config, data, seed, run_dir, pretrained)
-            record = {"method": method, "n_target": 0, "seed": seed, "metrics": metrics, "trainable": 0, "total": total}
-        else:
-            record = adapt(config, data, config.method(method), n_target, seed, run_dir, pretrained).record()
+    for record in _records(config, data, pending, pretrained, workers):
         if state.is_main_process:
             log.append(record)
+        progress.set_postfix_str(run_id(record["method"], record["n_target"], record["seed"]))
+        progress.update()
         state.wait_for_everyone()
+    progress.close()
     records = list(log.load().values())
     paths = (None, None, "")
     if state.is_main_process:

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import torch
-from transformers import EarlyStoppingCallback, Trainer, TrainingArguments
+from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, TrainingArguments
 
 from peft_motion.metrics import topk_displacement_errors
 
@@ -44,29 +44,29 @@ def motion_training_arguments(
     ``overrides`` go to ``TrainingArguments`` unchanged.
     """
     per_epoch = "epoch" if evaluate else "no"
-    arguments = dict(
-        output_dir=output_dir,
-        learning_rate=learning_rate,
-        num_train_epochs=num_train_epochs,
-        per_device_train_batch_size=batch_size,
-        per_device_eval_batch_size=batch_size,
-        weight_decay=0.0,
-        seed=seed,
-        eval_strategy=per_epoch,
-        save_strategy="epoch",
-        logging_strategy="epoch",
-        save_total_limit=1,
-        load_best_model_at_end=evaluate,
-        metric_for_best_model=f"min_ade_{num_samples}" if evaluate else None,
-        greater_is_better=False if evaluate else None,
+    arguments = {
+        "output_dir": output_dir,
+        "learning_rate": learning_rate,
+        "num_train_epochs": num_train_epochs,
+        "per_device_train_batch_size": batch_size,
+        "per_device_eval_batch_size": batch_size,
+        "weight_decay": 0.0,
+        "seed": seed,
+        "eval_strategy": per_epoch,
+        "save_strategy": "epoch",
+        "logging_strategy": "epoch",
+        "save_total_limit": 1,
+        "load_best_model_at_end": evaluate,
+        "metric_for_best_model": f"min_ade_{num_samples}" if evaluate else None,
+        "greater_is_better": False if evaluate else None,
         # Batches carry metric-only keys (future, pixel_scale, sample_id): keep every column.
-        remove_unused_columns=False,
-        label_names=["future"],
-        use_cpu=not torch.cuda.is_available(),
-        disable_tqdm=not show_progress,
-        report_to="none",
-        dataloader_num_workers=0,
-    )
+        "remove_unused_columns": False,
+        "label_names": ["future"],
+        "use_cpu": not torch.cuda.is_available(),
+        "disable_tqdm": not show_progress,
+        "report_to": "none",
+        "dataloader_num_workers": 0,
+    }
     arguments.update(overrides)
     return TrainingArguments(**arguments)
 
@@ -120,6 +120,8 @@ class MotionTrainer(Trainer):
             self.compute_metrics = self.topk_metrics
         # Heatmap targets have no token count: never pass num_items_in_batch to the model.
         self.model_accepts_loss_kwargs = False
+        if self.args.disable_tqdm:  # quiet means quiet: no per-epoch log dicts either
+            self.remove_callback(PrinterCallback)
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
         outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])

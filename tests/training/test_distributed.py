@@ -19,7 +19,7 @@ def test_two_process_torchrun_trains_in_sync_and_gathers_every_test_window_once(
         sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
         str(worker), str(config.path), str(report),
     ]
-    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(command, check=False, env=env, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     outcome = json.loads(report.read_text())
     assert outcome["world_size"] == 2

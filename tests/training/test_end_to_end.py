@@ -36,7 +36,9 @@ def test_pretrain_adapt_evaluate_commands_chain_and_agree(tiny_experiment, capsy
 
 def test_benchmark_writes_table_and_resumes_without_losing_or_duplicating_runs(tiny_experiment, capsys):
     config = load_experiment_config(tiny_experiment)
-    assert main(["benchmark", str(tiny_experiment)]) == 0
+    two_workers = tiny_experiment.with_name("two_workers.yaml")
+    two_workers.write_text(tiny_experiment.read_text() + "workers: 2\n")
+    assert main(["benchmark", str(two_workers)]) == 0
     printed = capsys.readouterr().out
     log = ResultsLog(config.output_dir / "results.jsonl")
     first = log.load()

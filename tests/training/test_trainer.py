@@ -82,7 +82,7 @@ class _Interrupt(TrainerCallback):
 
 def test_interrupted_training_resumes_from_checkpoint_to_the_same_weights(tiny_setup, tmp_path):
     config, data = tiny_setup
-    plain = dict(eval_strategy="no", load_best_model_at_end=False)
+    plain = {"eval_strategy": "no", "load_best_model_at_end": False}
     reference = _trainer(config, data, tmp_path / "reference", **plain)
     reference.train()
     interrupted = _trainer(config, data, tmp_path / "run", callbacks=[_Interrupt()], **plain)
