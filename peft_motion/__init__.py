@@ -20,3 +20,5 @@ from .models import (  # registers Y-Net, Y-Net-Mod and the ViT planner with the
 )
 from .tuners import MoSAConfig, MoSAModel, ParallelConfig, ParallelModel  # registers the PEFT methods
 from .adaptation import AdaptationSummary, load_official, prepare_for_adaptation
+from .metrics import average_rounds, min_ade_k, min_fde_k, min_joint_ade_fde_k
+from .training import ExperimentConfig, MotionTrainer, load_experiment_config, motion_training_arguments, run_benchmark
