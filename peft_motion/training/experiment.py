@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from transformers import set_seed
+from transformers import EarlyStoppingCallback, set_seed
 from transformers.trainer_utils import get_last_checkpoint
 
 from peft_motion.training.config import ConfigError, ExperimentConfig, MethodSpec, TrainConfig, check_checkpoint_fits
@@ -113,6 +113,7 @@ def train(
 def evaluate(trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "test") -> dict[str, float]:
     """Top-K metrics on ``dataset`` averaged over ``num_rounds`` sampling rounds (keys without the prefix)."""
     trainer.num_rounds = num_rounds
+    trainer.remove_callback(EarlyStoppingCallback)  # it would look for the validation metric in test metrics
     metrics = trainer.evaluate(dataset, metric_key_prefix=prefix)
     return {key.removeprefix(f"{prefix}_"): value for key, value in metrics.items() if key.startswith(f"{prefix}_min_")}
 

@@ -70,9 +70,9 @@ _WORKER = {}
 
 
 def _worker_setup(config: ExperimentConfig, pretrained: Path) -> None:
-    from peft_motion.training.data import build_experiment_data
-
     from transformers.utils import logging
+
+    from peft_motion.training.data import build_experiment_data
 
     torch.set_num_threads(config.torch_threads or 1)
     config = replace(config, show_progress=False)  # the main process shows one bar over the runs
