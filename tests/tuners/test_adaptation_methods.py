@@ -6,8 +6,8 @@ import copy
 
 import pytest
 import torch
-from cases import TINY_YNET, tiny_vit, tiny_ynet, tiny_ynet_mod
 from peft import PeftModel
+from tuner_cases import TINY_YNET, tiny_vit, tiny_ynet, tiny_ynet_mod
 
 import peft_motion
 from peft_motion import YNet, YNetConfig, YNetMod, YNetModConfig, load_official, prepare_for_adaptation

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 import torch
-from cases import tiny_vit, tiny_ynet
 from peft import get_peft_model
 from torch import nn
+from tuner_cases import tiny_vit, tiny_ynet
 
 import peft_motion
 from peft_motion import MoSAConfig, ParallelConfig, YNet, YNetConfig, YNetMod, YNetModConfig

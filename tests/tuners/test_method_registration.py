@@ -7,10 +7,10 @@ import subprocess
 import sys
 
 import pytest
-from cases import CASES
 from peft import PeftConfig, get_peft_model
 from peft.mapping import PEFT_TYPE_TO_CONFIG_MAPPING, PEFT_TYPE_TO_PREFIX_MAPPING, PEFT_TYPE_TO_TUNER_MAPPING
 from peft.utils import PeftType
+from tuner_cases import CASES
 
 import peft_motion
 from peft_motion import MoSAConfig, MoSAModel, ParallelConfig, ParallelModel

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 import torch
-from cases import TINY_YNET, tiny_ynet, tiny_ynet_mod
 from peft import LoraConfig, PeftModel, get_peft_model
 from peft.tuners.tuners_utils import BaseTunerLayer
+from tuner_cases import TINY_YNET, tiny_ynet, tiny_ynet_mod
 
 import peft_motion
 from peft_motion import MoSAConfig, ParallelConfig

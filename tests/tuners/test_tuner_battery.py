@@ -1,4 +1,4 @@
-"""One battery of PEFT-method checks over the table of cases in ``cases.py`` (MoSA both layouts, PA; tiny
+"""One battery of PEFT-method checks over the table of cases in ``tuner_cases.py`` (MoSA both layouts, PA; tiny
 Conv2d/Linear models, Y-Net, Y-Net-Mod, a tiny timm ViT), in the style of PEFT's own custom-model tests."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 import torch
-from cases import CASES, CASES_BY_NAME, output_of
 from peft import get_peft_model
 from peft.tuners.tuners_utils import BaseTunerLayer
+from tuner_cases import CASES, CASES_BY_NAME, output_of
 
 
 TESTS_DIR = Path(__file__).parent
@@ -76,7 +76,7 @@ def reloaded(tmp_path_factory):
         "torch.set_num_threads(1)\n"
         "import peft_motion\n"
         "from peft import PeftModel\n"
-        "from cases import CASES_BY_NAME, output_of\n"
+        "from tuner_cases import CASES_BY_NAME, output_of\n"
         "root = sys.argv[1]\n"
         "outputs = {}\n"
         "for name in sys.argv[2:]:\n"

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 import torch
-from cases import tiny_ynet, ynet_inputs
 from peft import PeftModel, get_peft_model
 from safetensors.torch import load_file
+from tuner_cases import tiny_ynet, ynet_inputs
 
 from peft_motion import MoSAConfig
 
