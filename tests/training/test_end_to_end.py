@@ -82,3 +82,16 @@ def test_checkpoint_that_does_not_fit_the_model_fails_before_training(tiny_exper
 def test_unknown_method_on_the_command_line_is_a_clear_error(tiny_experiment, capsys):
     assert main(["adapt", str(tiny_experiment), "--method", "lora", "--n-target", "4"]) == 2
     assert "adapt.methods has no method 'lora'" in capsys.readouterr().err
+
+
+def test_pretrain_augment_option_gives_eight_rotated_and_flipped_copies(tiny_experiment):
+    from peft_motion.training.data import build_experiment_data
+    from peft_motion.training.experiment import model_config
+
+    plain = load_experiment_config(tiny_experiment)
+    augmented = load_experiment_config(tiny_experiment, overrides={"pretrain": {"augment": True}})
+    plain_data = build_experiment_data(plain, model_config(plain))
+    augmented_data = build_experiment_data(augmented, model_config(augmented))
+    assert len(augmented_data.source_train) == 8 * len(plain_data.source_train)
+    assert len(augmented_data.source_val) == len(plain_data.source_val)  # validation is never augmented
+    assert len(augmented_data.target_subset(4, 1)) == 4  # nor is adaptation
