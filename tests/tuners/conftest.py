@@ -1,10 +1,7 @@
-"""Tiny models run faster on one thread than two on a loaded machine (no oversubscription); ``cases`` importable."""
+"""Makes ``tuner_cases`` importable (threads are set for the whole suite in ``tests/conftest.py``)."""
 
 import sys
 from pathlib import Path
 
-import torch
-
 
 sys.path.insert(0, str(Path(__file__).parent))
-torch.set_num_threads(1)
