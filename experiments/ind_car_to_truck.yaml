@@ -1,7 +1,11 @@
 # inD, modular adaptation across agents: Y-Net-Mod trained on cars of scene 1 (short term, 8 + 12), adapted
-# to trucks/buses of scene 1 with N_target = 20 and 40 validation windows; vehicles slower than 0.2 px/s
-# on average are filtered out. FT 5e-5, MoSA rank 1 lr 1e-3 on the encoder groups; 300 epochs, constant
-# learning rate (scripts/inD/scene1_car_to_truck/ynetmod). Needs the inD reader (data.dataset: ind).
+# to trucks/buses of scene 1 with N_target = 20 and 40 validation windows; windows slower than 0.2 px/frame
+# on average (observed part) are filtered out, as the authors' car_filter / truck_bus_filter sets. FT 5e-5,
+# MoSA rank 1 lr 1e-3 on the encoder groups; 300 epochs, constant learning rate
+# (scripts/inD/scene1_car_to_truck/ynetmod). data.root holds the inD recordings (XX_tracks.csv, ...,
+# XX_background.png, directly or under data/). Real inD has no label masks: set data.segmentation to the
+# authors' inD_segmentation.pth (with segmentation_trust_pickle: true for their pickled file, only if you
+# trust it), or put masks/scene1_mask.png beside the recordings.
 name: ind_car_to_truck
 output_dir: runs/ind_car_to_truck
 data:
@@ -9,8 +13,10 @@ data:
   root: ../shared/data/ind
   horizon: shortterm
   mode: scene
-  source: {labels: [car], scenes: [scene1]}
-  target: {labels: [truck_bus], scenes: [scene1]}
+  source: {labels: [car], scenes: [scene1], min_avg_speed: 0.2}
+  target: {labels: [truck_bus], scenes: [scene1], min_avg_speed: 0.2}
+  # segmentation: ../shared/data/ind/inD_segmentation.pth
+  # segmentation_trust_pickle: true
   target_val: 40
   target_test: 0.2
 model:

@@ -1,7 +1,10 @@
 # inD, motion style transfer across scenes (paper Table 1, right): Y-Net on pedestrians of scenes 2, 3, 4
 # (long term, 5 + 30), adapted to pedestrians of scene 1, 40 validation windows. Constant learning rate,
 # 300 epochs, no early stop (the scripts' 3000), MoSA lr 5e-3 (scripts/inD/ped2ped_scene234to1/ynet).
-# Needs the inD reader (data.dataset: ind); the root holds data/XX_tracks.csv etc.
+# data.root holds the inD recordings (XX_tracks.csv, XX_tracksMeta.csv, XX_recordingMeta.csv,
+# XX_background.png, directly or under data/). Real inD has no label masks: set data.segmentation to the
+# authors' inD_segmentation.pth (segmentation_trust_pickle: true for their pickled file, only if you trust
+# it), or put masks/scene<N>_mask.png beside the recordings. Long-term pedestrians are not speed-filtered.
 name: ind_scenes234_to_1
 output_dir: runs/ind_scenes234_to_1
 data:
@@ -14,6 +17,8 @@ data:
   target_val: 40
   target_test: 0.2
   n_target_rule: first
+  # segmentation: ../shared/data/ind/inD_segmentation.pth
+  # segmentation_trust_pickle: true
 model:
   type: ynet
   preset: ind_longterm

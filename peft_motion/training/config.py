@@ -3,7 +3,8 @@
 Everything a run needs is checked when the file is loaded (unknown keys, methods, groups, schedules,
 missing files) or, for what needs the data or the checkpoint, by ``check_*`` helpers the commands call
 before any training starts. Relative paths are resolved against the current directory; the environment
-variable ``PEFT_MOTION_DATA_ROOT`` overrides ``data.root``.
+variable ``PEFT_MOTION_DATA_ROOT`` overrides ``data.root`` (its ``sdd/``, ``ind/`` or ``l5/`` subfolder when it
+holds one, so one variable serves every dataset).
 """
 
 import dataclasses
@@ -23,6 +24,7 @@ from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 
 __all__ = [
     "ADAPTATION_METHODS",
+    "DATASETS",
     "DATA_ROOT_ENV",
     "AdaptConfig",
     "ConfigError",
@@ -39,6 +41,8 @@ __all__ = [
 
 DATA_ROOT_ENV = "PEFT_MOTION_DATA_ROOT"
 MODEL_TYPES = ("ynet", "ynet_mod")
+DATASETS = ("sdd", "synthetic", "ind", "l5")
+"""``sdd``, ``ind``, ``l5``: the real layouts (DATASETS.md); ``synthetic``: the generated world, SDD layout."""
 GROUP_ALIASES = {"S": "scene", "A": "agent", "F": "fusion"}
 """The paper's Y-Net-Mod table names encoder groups by letter: S(cene), A(gent motion), F(usion)."""
 
@@ -53,7 +57,10 @@ class DataConfig:
 
     ``source`` and ``target`` are selections handed to the data package (scenes, labels, speed range, …);
     ``mode`` is ``scene`` (the authors' whole-scene input) or ``crop`` (a ``crop_size`` window around the
-    last observed position, for CPUs).
+    last observed position, for CPUs). Scene maps come from the label masks by default; ``segmentation``
+    (a checkpoint for ``peft_motion.data.scenes.load_smp_segmentation``) segments the scene images instead
+    (SDD ``reference.jpg``, inD ``XX_background.png``), ``segmentation_trust_pickle`` allowing the authors'
+    pickled file.
     """
 
     dataset: str = "sdd"
@@ -69,6 +76,8 @@ class DataConfig:
     n_target_rule: str = "first"
     split_seed: int = 1
     synthetic_seed: int | None = None
+    segmentation: str | None = None
+    segmentation_trust_pickle: bool = False
 
 
 @dataclass
@@ -151,13 +160,18 @@ class ExperimentConfig:
     def data_root(self) -> Path:
         """``data.root``; for real datasets ``$PEFT_MOTION_DATA_ROOT`` overrides it (not for the generated world)."""
         override = os.environ.get(DATA_ROOT_ENV) if self.data.dataset != "synthetic" else None
-        return Path(override or self.data.root).expanduser().resolve()
+        if not override:
+            return Path(self.data.root).expanduser().resolve()
+        override = Path(override).expanduser().resolve()
+        return override / self.data.dataset if (override / self.data.dataset).is_dir() else override
 
     def method(self, name: str) -> MethodSpec:
         for spec in self.adapt.methods:
             if spec.name == name:
                 return spec
-        raise ConfigError(f"{self.path}: adapt.methods has no method {name!r}; known: {[m.name for m in self.adapt.methods]}")
+        raise ConfigError(
+            f"{self.path}: adapt.methods has no method {name!r}; known: {[m.name for m in self.adapt.methods]}"
+        )
 
 
 def _fail(path: Path, field_name: str, message: str) -> ConfigError:
@@ -239,8 +253,18 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(raw).__name__}")
     for section, values in (overrides or {}).items():
         raw[section] = {**(raw.get(section) or {}), **values} if isinstance(values, dict) else values
-    known = {"name", "output_dir", "data", "model", "pretrain", "adapt", "evaluation", "show_progress", "torch_threads",
-             "workers"}
+    known = {
+        "name",
+        "output_dir",
+        "data",
+        "model",
+        "pretrain",
+        "adapt",
+        "evaluation",
+        "show_progress",
+        "torch_threads",
+        "workers",
+    }
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ConfigError(f"{path}: unknown top-level keys {unknown}; valid: {sorted(known)}")
@@ -265,6 +289,10 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     )
     _check_train(config.pretrain, path, "pretrain")
     _check_train(config.adapt, path, "adapt")
+    if config.data.dataset not in DATASETS:
+        raise _fail(path, "data.dataset", f"expected one of {list(DATASETS)}, got {config.data.dataset!r}")
+    if config.data.segmentation is not None and not Path(config.data.segmentation).expanduser().is_file():
+        raise _fail(path, "data.segmentation", f"segmentation checkpoint {config.data.segmentation} not found")
     if config.data.mode not in ("scene", "crop"):
         raise _fail(path, "data.mode", f"expected 'scene' or 'crop', got {config.data.mode!r}")
     if config.data.n_target_rule not in ("first", "random"):
@@ -291,7 +319,13 @@ def check_n_target(config: ExperimentConfig, num_target_train: int) -> None:
 
 
 _ARCHITECTURE_FIELDS = (
-    "model_type", "semantic_classes", "obs_len", "pred_len", "waypoints", "encoder_channels", "decoder_channels",
+    "model_type",
+    "semantic_classes",
+    "obs_len",
+    "pred_len",
+    "waypoints",
+    "encoder_channels",
+    "decoder_channels",
     "n_fusion",
 )
 

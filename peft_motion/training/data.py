@@ -1,10 +1,18 @@
 """An experiment's datasets, built from its ``data`` config section through ``peft_motion.data``.
 
+Windows come from the SDD reader (``dataset: sdd`` or the generated ``synthetic`` world) or the inD reader
+(``dataset: ind``), with the horizon's preset (short term 8 + 12, long term 5 + 30). Scene maps are the
+label masks (SDD ``masks/<scene>_<N>_mask.png``, inD ``masks/<scene>_mask.png``) or, with
+``data.segmentation``, the scene images (SDD ``reference.jpg``, inD ``XX_background.png``) through that
+segmentation checkpoint.
+
 Source domain: the windows matching ``data.source``, split train/val/test (the paper's 7:1:2, seeded).
 Target domain: the windows matching ``data.target``, with ``target_val`` and ``target_test`` windows set
 aside (seeded) and the rest as the pool the N_target training windows are taken from (the authors'
 "first N ids" rule, or a seeded subset). A selection is a mapping with ``scenes`` (ids or names),
-``exclude_scenes``, ``labels`` and ``speed`` (``[low, high)`` average speed, px/frame).
+``exclude_scenes``, ``labels``, ``speed`` (``[low, high)`` average speed, px/frame), ``min_avg_speed``
+(px/frame; the authors keep inD car, truck_bus and short-term pedestrian windows with at least
+``peft_motion.data.ind.VEHICLE_MIN_AVG_SPEED``) and, for inD, ``recordings`` (ids such as ``"00"``).
 """
 
 from dataclasses import dataclass
@@ -17,7 +25,7 @@ from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_t
 
 __all__ = ["ExperimentData", "build_experiment_data", "ensure_synthetic_world"]
 
-_SELECTION_KEYS = {"scenes", "exclude_scenes", "labels", "speed"}
+_SELECTION_KEYS = {"scenes", "exclude_scenes", "labels", "speed", "min_avg_speed", "recordings"}
 
 
 @dataclass
@@ -67,14 +75,31 @@ def ensure_synthetic_world(config: ExperimentConfig) -> Path:
     return root / "sdd"
 
 
-def _sdd_root(config: ExperimentConfig) -> Path:
-    data = config.data
-    if data.dataset not in ("sdd", "synthetic"):
+def _reader(config: ExperimentConfig):
+    """The data package module reading the experiment's windows (``sdd`` or ``ind``)."""
+    from peft_motion.data import ind, sdd
+
+    dataset = config.data.dataset
+    if dataset not in ("sdd", "synthetic", "ind"):
         raise ConfigError(
-            f"{config.path}: field 'data.dataset': {data.dataset!r} is not supported by the heatmap protocol yet; "
-            "expected 'sdd' or 'synthetic'"
+            f"{config.path}: field 'data.dataset': {dataset!r} is not read by the heatmap protocol; "
+            "expected 'sdd', 'synthetic' or 'ind'"
         )
-    root = ensure_synthetic_world(config) if data.dataset == "synthetic" else config.data_root
+    return ind if dataset == "ind" else sdd
+
+
+def _dataset_root(config: ExperimentConfig) -> Path:
+    """The folder the reader loads: SDD ``annotations/`` parent, or inD recordings' folder (or its parent)."""
+    from peft_motion.data import ind
+
+    if config.data.dataset == "ind":
+        root = config.data_root
+        try:
+            ind.find_recordings(root)
+        except FileNotFoundError as error:
+            raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
+        return root
+    root = ensure_synthetic_world(config) if config.data.dataset == "synthetic" else config.data_root
     if not (root / "annotations").is_dir():
         raise ConfigError(f"{config.path}: field 'data.root': no SDD annotations/ folder under {root}")
     return root
@@ -83,7 +108,15 @@ def _sdd_root(config: ExperimentConfig) -> Path:
 def _selection(windows, selection: dict, config: ExperimentConfig, name: str) -> np.ndarray:
     unknown = sorted(set(selection) - _SELECTION_KEYS)
     if unknown:
-        raise ConfigError(f"{config.path}: field 'data.{name}': unknown keys {unknown}; valid: {sorted(_SELECTION_KEYS)}")
+        raise ConfigError(
+            f"{config.path}: field 'data.{name}': unknown keys {unknown}; valid: {sorted(_SELECTION_KEYS)}"
+        )
+    absent = sorted(set(selection.get("labels") or ()) - set(windows.label.tolist()))
+    if absent:
+        raise ConfigError(
+            f"{config.path}: field 'data.{name}.labels': {absent} not in the data under {config.data_root} "
+            f"(labels present: {sorted(set(windows.label.tolist()))})"
+        )
     mask = windows.filter(scenes=None, labels=selection.get("labels"))
     scene_names = np.char.rpartition(windows.scene_id.astype(str), "_")[:, 0]
 
@@ -97,6 +130,15 @@ def _selection(windows, selection: dict, config: ExperimentConfig, name: str) ->
     if selection.get("speed"):
         low, high = selection["speed"]
         mask &= (windows.avg_speed >= low) & (windows.avg_speed < high)
+    if selection.get("min_avg_speed") is not None:
+        mask &= windows.avg_speed >= float(selection["min_avg_speed"])
+    if selection.get("recordings"):
+        if config.data.dataset != "ind":
+            raise ConfigError(f"{config.path}: field 'data.{name}.recordings': only inD data has recordings")
+        from peft_motion.data.ind import split_track_id
+
+        wanted = [int(recording) for recording in selection["recordings"]]
+        mask &= np.isin(split_track_id(windows.track_id)[0], wanted)
     ids = np.flatnonzero(mask)
     if not len(ids):
         raise ConfigError(f"{config.path}: field 'data.{name}': no windows match {selection} under {config.data_root}")
@@ -104,26 +146,80 @@ def _selection(windows, selection: dict, config: ExperimentConfig, name: str) ->
 
 
 def _load_windows(config: ExperimentConfig, root: Path, obs_len: int, pred_len: int):
-    from peft_motion.data import sdd
-
     data = config.data
-    horizon = sdd.LONG_TERM if data.horizon == "longterm" else sdd.SHORT_TERM
+    reader = _reader(config)
+    if data.horizon not in ("shortterm", "longterm"):
+        raise ConfigError(
+            f"{config.path}: field 'data.horizon': expected 'shortterm' or 'longterm', got {data.horizon!r}"
+        )
+    horizon = reader.LONG_TERM if data.horizon == "longterm" else reader.SHORT_TERM
     if horizon["obs_len"] != obs_len or horizon["window"] != obs_len + pred_len:
         raise ConfigError(
             f"{config.path}: data.horizon {data.horizon!r} gives {horizon['obs_len']} + "
             f"{horizon['window'] - horizon['obs_len']} steps but the model expects {obs_len} + {pred_len}"
         )
-    return sdd.load_windows(root, step=horizon["step"], window=horizon["window"], stride=horizon["stride"])
+    try:
+        return reader.load_windows(root, step=horizon["step"], window=horizon["window"], stride=horizon["stride"])
+    except (FileNotFoundError, ValueError) as error:
+        raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
+
+
+def _segmentation_network(config: ExperimentConfig):
+    """The network of ``data.segmentation`` (the authors' smp checkpoint) and an id for its cached outputs."""
+    from peft_motion.data import scenes
+    from peft_motion.data.cache import file_identity
+
+    path = Path(config.data.segmentation).expanduser()
+    try:
+        network = scenes.load_smp_segmentation(path, trust_pickle=config.data.segmentation_trust_pickle)
+    except (ImportError, ValueError, RuntimeError, OSError) as error:
+        raise ConfigError(f"{config.path}: field 'data.segmentation': cannot load {path}: {error}") from None
+    return network, str(sorted(file_identity(path).items()))
+
+
+def _scene_sources(config: ExperimentConfig, root: Path, scene_ids: list[str], kind: str) -> dict[str, Path]:
+    """Scene id → mask or image file for the experiment's scenes; a missing one is a ``ConfigError``."""
+    from peft_motion.data import ind
+    from peft_motion.data.scenes import sdd_scene_file
+
+    if config.data.dataset == "ind":
+        found = ind.scene_masks(root) if kind == "mask" else ind.scene_backgrounds(root)
+        sources = {sid: found.get(sid, root / "masks" / f"{sid}_mask.png") for sid in scene_ids}
+    else:
+        sources = {sid: sdd_scene_file(root, sid, kind) for sid in scene_ids}
+    missing = sorted(sid for sid, path in sources.items() if not path.is_file())
+    if missing:
+        hint = (
+            "; real inD ships no masks: set data.segmentation to a segmentation checkpoint (e.g. the authors' "
+            "inD_segmentation.pth) to segment the XX_background.png images, or provide the masks"
+            if kind == "mask"
+            else ""
+        )
+        raise ConfigError(
+            f"{config.path}: no scene {kind} for {missing} under {root} (expected {sources[missing[0]]}){hint}"
+        )
+    return sources
+
+
+def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resize_factor: float):
+    from peft_motion.data.scenes import SceneMaps
+
+    if config.data.segmentation is None:
+        return SceneMaps(_scene_sources(config, root, scene_ids, "mask"), resize_factor, kind="mask")
+    sources = _scene_sources(config, root, scene_ids, "image")
+    network, network_id = _segmentation_network(config)
+    return SceneMaps(
+        sources, resize_factor, kind="image", segmentation=network, cache_dir="auto", segmentation_id=network_id
+    )
 
 
 def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentData:
     """Load the windows and scene maps and cut the source/target splits; checks N_target fits."""
     from peft_motion.data.datasets import TrajectoryCollator
-    from peft_motion.data.scenes import SceneMaps
     from peft_motion.data.splits import random_split
 
     data = config.data
-    root = _sdd_root(config)
+    root = _dataset_root(config)
     windows = _load_windows(config, root, model_config.obs_len, model_config.pred_len)
     source_ids = _selection(windows, data.source, config, "source")
     target_ids = _selection(windows, data.target, config, "target")
@@ -144,7 +240,7 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     if config.evaluation.max_test_windows:
         test_ids = test_ids[: config.evaluation.max_test_windows]
     scene_ids = sorted(set(windows.scene_id[np.concatenate([source_ids, target_ids])].tolist()))
-    scene_maps = SceneMaps.sdd(root, scene_ids, resize_factor=model_config.resize_factor)
+    scene_maps = _scene_maps(config, root, scene_ids, model_config.resize_factor)
     experiment = ExperimentData(
         config=config,
         windows=windows,
