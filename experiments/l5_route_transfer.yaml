@@ -1,24 +1,48 @@
-# Level 5, motion style transfer across scenes (routes), PLACEHOLDER. The paper trains ViT-Tiny on the
-# majority route (15 epochs, batch 64) and adapts to the unseen lower route with N_batches = 4, 8, 15, 24, 36
-# of 64 frames for 250 epochs under a one-cycle schedule: FT 1e-4, final layers 3e-4, LayerNorm 1e-4,
-# MoSA rank 8 lr 3e-3 on q and v. The raster dataset (peft_motion.data.l5.L5RasterDataset) and the ViT
-# planner (peft_motion.models.vit_l5) are separate from the heatmap Trainer used here; this file records
-# the settings, and `peft-motion benchmark` refuses it with a clear error until that path is wired in.
+# Level 5, motion style transfer across routes (paper, L5 experiments): the ViT-Tiny raster planner pretrained
+# on the scenes of the majority route ("upper": the ego's minimum world y >= -1350 m) and adapted to the unseen
+# "lower" route. The authors' settings (vita-epfl/motion-style-transfer-l5kit, reference-implementation.md §6):
+# pretraining on upper scenes of train.zarr every 5th frame, 15 epochs, one-cycle max_lr 5e-4; adaptation on
+# the first frames of the lower scenes of train.zarr, every 5th (N = 4, 8, 15, 24, 36 batches of 64), 250 epochs,
+# one-cycle schedule, batch 64, Adam: FT 1e-4, final layer 3e-4, LayerNorm (+ head) 1e-4, MoSA rank 8 on q and v
+# (+ all biases) 3e-3. Validation on lower scenes 1000-1999 of validate.zarr, test on lower scenes 0-999.
+#
+# NOT the paper's metric: the authors evaluate closed loop (l5kit's ClosedLoopSimulator, ego unrolled over the
+# whole scene). That simulator is not available here; evaluation is open loop: ADE / FDE in metres of the 12
+# predicted positions against the logged future over the available steps (reported as min_ade_1 / min_fde_1,
+# K = 1). Semantic channels are zeros (semantic_map.pb is not decoded here; see peft_motion.data.l5).
+#
+# data.root holds the l5kit dataset's scenes folder: train.zarr and validate.zarr (zarr v2, format 2).
 name: l5_route_transfer
 output_dir: runs/l5_route_transfer
 data:
   dataset: l5
-  root: ../shared/data/l5
+  root: ../shared/data/l5/scenes
+  source: {zarr: train.zarr, route: upper, step: 5}
+  target: {zarr: train.zarr, route: lower, step: 5}
+  validation: {zarr: validate.zarr, route: lower, scenes: [1000, 2000], step: 5}
+  test: {zarr: validate.zarr, route: lower, scenes: [0, 1000], step: 5}
+  raster: {history_num_frames: 0, raster_size: [224, 224], pixel_size: 0.5, ego_center: [0.25, 0.5], semantic: true}
+  source_split: [0.99, 0.01, 0.0]
+  n_target_rule: first
 model:
-  type: ynet
+  type: vit_planner
+  overrides: {backbone: vit_tiny_patch16_224, in_channels: 5, image_size: 224, future_num_frames: 12}
+pretrain:
+  epochs: 15
+  batch_size: 64
+  learning_rate: 5.0e-4
+  lr_schedule: one_cycle
 adapt:
   epochs: 250
   batch_size: 64
   lr_schedule: one_cycle
   n_target: [256, 512, 960, 1536, 2304]
-  seeds: [1, 2, 3, 4, 5]
+  seeds: [1, 2, 3]
   methods:
     full: {learning_rate: 1.0e-4}
     head: {learning_rate: 3.0e-4}
-    norm: {learning_rate: 1.0e-4}
-    mosa: {learning_rate: 3.0e-3, r: 8}
+    norm: {learning_rate: 1.0e-4, extra_trainable: [model.head]}
+    mosa: {learning_rate: 3.0e-3, r: 8, groups: [attention_qv], bias: all}
+evaluation:
+  num_samples: 1
+  num_rounds: 1

@@ -40,7 +40,9 @@ __all__ = [
 ]
 
 DATA_ROOT_ENV = "PEFT_MOTION_DATA_ROOT"
-MODEL_TYPES = ("ynet", "ynet_mod")
+MODEL_TYPES = ("ynet", "ynet_mod", "vit_planner")
+GROUP_FAMILIES = {"ynet": "ynet", "ynet_mod": "ynet_mod", "vit_planner": "vit"}
+"""Model type -> its family of MoSA group presets (``peft_motion.tuners.mosa.presets.GROUP_PATTERNS``)."""
 DATASETS = ("sdd", "synthetic", "ind", "l5")
 """``sdd``, ``ind``, ``l5``: the real layouts (DATASETS.md); ``synthetic``: the generated world, SDD layout."""
 GROUP_ALIASES = {"S": "scene", "A": "agent", "F": "fusion"}
@@ -60,7 +62,8 @@ class DataConfig:
     last observed position, for CPUs). Scene maps come from the label masks by default; ``segmentation``
     (a checkpoint for ``peft_motion.data.scenes.load_smp_segmentation``) segments the scene images instead
     (SDD ``reference.jpg``, inD ``XX_background.png``), ``segmentation_trust_pickle`` allowing the authors'
-    pickled file.
+    pickled file. Level 5 (``dataset: l5``) uses ``source``, ``target``, ``validation`` and ``test`` as zarr
+    selections and ``raster`` for the raster options (``peft_motion.training.l5``).
     """
 
     dataset: str = "sdd"
@@ -78,11 +81,17 @@ class DataConfig:
     synthetic_seed: int | None = None
     segmentation: str | None = None
     segmentation_trust_pickle: bool = False
+    validation: dict = field(default_factory=dict)
+    test: dict = field(default_factory=dict)
+    raster: dict = field(default_factory=dict)
 
 
 @dataclass
 class ModelConfig:
-    """Which forecaster: ``type`` (ynet, ynet_mod), a preset of the authors' settings, and overrides."""
+    """Which forecaster: ``type`` (ynet, ynet_mod, vit_planner), a preset of the authors' settings, and overrides.
+
+    ``vit_planner`` (Level 5) has no preset: ``overrides`` go to ``ViTPlannerConfig``.
+    """
 
     type: str = "ynet"
     preset: str = "sdd_shortterm"
@@ -203,7 +212,7 @@ def normalise_groups(groups, path: Path, field_name: str, model_type: str) -> li
     if isinstance(groups, str):
         groups = groups.replace("+", ",").split(",")
     names = [GROUP_ALIASES.get(str(g).strip(), str(g).strip()) for g in groups]
-    presets = GROUP_PATTERNS[model_type]
+    presets = GROUP_PATTERNS[GROUP_FAMILIES[model_type]]
     patterns = [re.escape(key).replace(re.escape("{N}"), r"\d+") for key in presets]
     unknown = [g for g in names if not any(re.fullmatch(p, g) for p in patterns)]
     if unknown or not names:
@@ -291,6 +300,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     _check_train(config.adapt, path, "adapt")
     if config.data.dataset not in DATASETS:
         raise _fail(path, "data.dataset", f"expected one of {list(DATASETS)}, got {config.data.dataset!r}")
+    _check_dataset_and_model(config)
     if config.data.segmentation is not None and not Path(config.data.segmentation).expanduser().is_file():
         raise _fail(path, "data.segmentation", f"segmentation checkpoint {config.data.segmentation} not found")
     if config.data.mode not in ("scene", "crop"):
@@ -304,6 +314,19 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         if not (checkpoint / "config.json").is_file():
             raise _fail(path, "pretrain.checkpoint", f"{checkpoint} is not a saved model folder (no config.json)")
     return config
+
+
+def _check_dataset_and_model(config: ExperimentConfig) -> None:
+    """Level 5 goes with the ViT planner (one prediction: K = 1) and the heatmap datasets with Y-Net."""
+    path, data, model = config.path, config.data, config.model
+    if (data.dataset == "l5") != (model.type == "vit_planner"):
+        raise _fail(
+            path, "model.type", f"{model.type!r} does not fit data.dataset {data.dataset!r} (l5 needs vit_planner)"
+        )
+    if data.dataset == "l5" and config.evaluation.num_samples != 1:
+        raise _fail(path, "evaluation.num_samples", "the ViT planner predicts one trajectory: set it to 1")
+    if data.dataset != "l5" and (data.validation or data.test or data.raster):
+        raise _fail(path, "data", "validation, test and raster are Level 5 selections (dataset: l5)")
 
 
 def check_n_target(config: ExperimentConfig, num_target_train: int) -> None:
@@ -320,6 +343,10 @@ def check_n_target(config: ExperimentConfig, num_target_train: int) -> None:
 
 _ARCHITECTURE_FIELDS = (
     "model_type",
+    "backbone",
+    "in_channels",
+    "image_size",
+    "future_num_frames",
     "semantic_classes",
     "obs_len",
     "pred_len",

@@ -214,11 +214,18 @@ def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resi
 
 
 def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentData:
-    """Load the windows and scene maps and cut the source/target splits; checks N_target fits."""
+    """Load the windows and scene maps and cut the source/target splits; checks N_target fits.
+
+    Level 5 experiments get ``peft_motion.training.l5.L5ExperimentData`` (same attributes) instead.
+    """
     from peft_motion.data.datasets import TrajectoryCollator
     from peft_motion.data.splits import random_split
 
     data = config.data
+    if data.dataset == "l5":
+        from peft_motion.training.l5 import build_l5_data
+
+        return build_l5_data(config, model_config)
     root = _dataset_root(config)
     windows = _load_windows(config, root, model_config.obs_len, model_config.pred_len)
     source_ids = _selection(windows, data.source, config, "source")

@@ -23,20 +23,25 @@ __all__ = ["AdaptationResult", "adapt", "evaluate", "load_model", "model_config"
 
 
 def model_config(config: ExperimentConfig):
-    """The ``YNetConfig`` / ``YNetModConfig`` of the experiment (preset + overrides)."""
+    """The model config of the experiment: ``YNetConfig`` / ``YNetModConfig`` (preset + overrides) or
+    ``ViTPlannerConfig`` (overrides)."""
+    from peft_motion.models.vit_l5 import ViTPlannerConfig
     from peft_motion.models.ynet import YNetConfig, YNetModConfig
 
-    config_class = YNetModConfig if config.model.type == "ynet_mod" else YNetConfig
     try:
+        if config.model.type == "vit_planner":
+            return ViTPlannerConfig(**config.model.overrides)
+        config_class = YNetModConfig if config.model.type == "ynet_mod" else YNetConfig
         return config_class.from_preset(config.model.preset, **config.model.overrides)
     except (TypeError, ValueError) as error:
         raise ConfigError(f"{config.path}: field 'model': {error}") from None
 
 
 def _model_class(config: ExperimentConfig):
+    from peft_motion.models.vit_l5 import ViTPlanner
     from peft_motion.models.ynet import YNet, YNetMod
 
-    return YNetMod if config.model.type == "ynet_mod" else YNet
+    return {"ynet": YNet, "ynet_mod": YNetMod, "vit_planner": ViTPlanner}[config.model.type]
 
 
 def new_model(config: ExperimentConfig, seed: int = 1):

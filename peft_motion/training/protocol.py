@@ -131,7 +131,7 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
         k = config.evaluation.num_samples
         paths = write_tables(
             records, config.output_dir, metrics=(f"min_fde_{k}", f"min_ade_{k}"),
-            methods=[m.name for m in config.adapt.methods],
+            methods=[m.name for m in config.adapt.methods], unit=_metric_unit(config),
         )
     state.wait_for_everyone()
     table_md, table_csv, markdown = paths
@@ -144,6 +144,11 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
         ran=len(pending),
         skipped=len(done),
     )
+
+
+def _metric_unit(config: ExperimentConfig) -> str:
+    """Level 5 errors are open-loop metres; the heatmap datasets' are original pixels (the results' default)."""
+    return "metres, open loop" if config.data.dataset == "l5" else "original pixels"
 
 
 def _predict(model, batch, num_samples: int, seed: int) -> torch.Tensor:

@@ -23,6 +23,7 @@ LR_SCHEDULES = ("constant", "step", "one_cycle")
 """``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
 
 _MODEL_INPUTS = ("scene", "observed_maps")
+_PLANNER_INPUTS = ("image", "target_positions", "target_yaws", "target_availabilities")
 
 
 def motion_training_arguments(
@@ -77,7 +78,9 @@ def early_stopping(patience: int | None) -> list:
 
 
 class MotionTrainer(Trainer):
-    """Trainer for models with ``model(scene, observed_maps, future) -> loss`` and ``model.predict``.
+    """Trainer for models with ``model(scene, observed_maps, future) -> loss`` and ``model.predict``, and for raster
+    planners (``ViTPlanner``: batches with ``image``), which predict one trajectory (``num_samples=1``) scored open
+    loop in metres (``peft_motion.training.l5.open_loop_errors``).
 
     Args:
         num_samples: K, the goals sampled per agent at evaluation (the paper's top-20).
@@ -124,7 +127,10 @@ class MotionTrainer(Trainer):
             self.remove_callback(PrinterCallback)
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
-        outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
+        if _is_planner_batch(inputs):
+            outputs = model(**{key: inputs[key] for key in _PLANNER_INPUTS})
+        else:
+            outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
         return (outputs.loss, outputs) if return_outputs else outputs.loss
 
     def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
@@ -137,6 +143,8 @@ class MotionTrainer(Trainer):
         return None, errors, inputs["sample_id"]
 
     def _round_errors(self, model, inputs, round_index: int) -> torch.Tensor:
+        if _is_planner_batch(inputs):
+            return self._planner_errors(model, inputs)
         # Seeded by (seed, round, first window id): the same draws whatever the batch order or process count.
         generator = torch.Generator(device=inputs["scene"].device)
         generator.manual_seed(self.args.seed * 1_000_003 + round_index * 10_007 + int(inputs["sample_id"][0]))
@@ -150,6 +158,15 @@ class MotionTrainer(Trainer):
             prediction.trajectories, prediction.goals, inputs["future"], pixel_scale=inputs["pixel_scale"]
         )
         return torch.stack([errors[name] for name in self.metric_names], dim=-1)
+
+    def _planner_errors(self, model, inputs) -> torch.Tensor:
+        from peft_motion.training.l5 import open_loop_errors
+
+        if self.num_samples != 1:
+            raise ValueError(f"a raster planner predicts one trajectory: num_samples must be 1, got {self.num_samples}")
+        positions = self.accelerator.unwrap_model(model)(image=inputs["image"]).positions
+        ade, fde = open_loop_errors(positions, inputs["target_positions"], inputs["target_availabilities"])
+        return torch.stack([ade, fde, ade, fde], dim=-1)  # with one prediction the joint best-of-1 is the same
 
     def topk_metrics(self, eval_prediction) -> dict[str, float]:
         """Mean over agents and rounds of each top-K error (``compute_metrics`` default)."""
@@ -178,3 +195,7 @@ class MotionTrainer(Trainer):
         batches = len(self.train_dataset) / per_step
         batches = math.floor(batches) if self.args.dataloader_drop_last else math.ceil(batches)
         return max(batches // self.args.gradient_accumulation_steps, 1)
+
+
+def _is_planner_batch(inputs) -> bool:
+    return "image" in inputs

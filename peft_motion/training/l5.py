@@ -1,0 +1,202 @@
+"""The Level 5 planning setup of the protocol: route-split raster datasets for ``ViTPlanner`` and open-loop metrics.
+
+The paper pretrains the ViT planner on the scenes of the majority route (``"upper"``) and adapts it to the unseen
+route (``"lower"``, ``peft_motion.data.l5.scene_route_labels``). A ``data`` section with ``dataset: l5`` names
+zarrs under ``data.root`` in four selections, each a mapping of ``zarr`` (path relative to the root), ``route``
+(``upper`` / ``lower`` / omitted), ``scenes`` (``[start, end)`` scene indices), ``step`` (every ``step``-th frame)
+and ``ratio`` (first ``ratio`` of the frames, the authors' ``--ratio``): ``source`` (pretraining, split by
+``source_split``), ``target`` (the adaptation pool), ``validation`` and ``test``. The N_target training samples are
+the first N of the pool (the authors' rule: a contiguous block of the lower scenes' frames, every ``step``-th), or a
+seeded subset with ``n_target_rule: random``. ``data.raster`` passes raster options to ``L5RasterDataset``.
+
+Evaluation is open loop: ADE / FDE in metres of the predicted positions against the logged future, over the
+available steps (``target_availabilities``). The paper's closed-loop simulation (l5kit's ``ClosedLoopSimulator``)
+is not available here, so numbers are not comparable with the paper's table.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
+
+
+__all__ = [
+    "PLANNER_BATCH_KEYS",
+    "L5ExperimentData",
+    "PlannerSamples",
+    "build_l5_data",
+    "collate_planner",
+    "open_loop_errors",
+]
+
+PLANNER_BATCH_KEYS = ("image", "target_positions", "target_yaws", "target_availabilities", "sample_id")
+_SELECTION_KEYS = {"zarr", "route", "scenes", "step", "ratio"}
+_RASTER_KEYS = {"history_num_frames", "raster_size", "pixel_size", "ego_center", "filter_agents_threshold", "semantic"}
+
+
+def open_loop_errors(positions: torch.Tensor, targets: torch.Tensor, availabilities: torch.Tensor):
+    """Per-sample ADE and FDE (B,) of ``positions`` vs ``targets`` (B, T, 2) over the available steps (B, T).
+
+    ADE is the mean L2 error over available steps, FDE the error at the last available one; a sample with no
+    available step is an error (the datasets here keep only frames with a logged future).
+    """
+    if positions.shape != targets.shape or positions.ndim != 3 or positions.shape[-1] != 2:
+        raise ValueError(
+            f"positions and targets must be (B, T, 2), got {tuple(positions.shape)} and {tuple(targets.shape)}"
+        )
+    if availabilities.shape != positions.shape[:2]:
+        raise ValueError(f"availabilities must be {tuple(positions.shape[:2])}, got {tuple(availabilities.shape)}")
+    available = availabilities > 0
+    counts = available.sum(dim=1)
+    if (counts == 0).any():
+        raise ValueError("open_loop_errors: a sample has no available future step")
+    errors = torch.linalg.vector_norm(positions - targets, dim=-1)
+    ade = (errors * available).sum(dim=1) / counts
+    steps = torch.arange(errors.shape[1], device=errors.device)
+    last = torch.where(available, steps, -1).amax(dim=1)
+    fde = errors.gather(1, last[:, None])[:, 0]
+    return ade, fde
+
+
+class PlannerSamples(Dataset):
+    """Items ``indices`` of an ``L5RasterDataset``, each with the batch keys of ``PLANNER_BATCH_KEYS``.
+
+    ``sample_id`` is the item's index in the raster dataset (unique within one selection).
+    """
+
+    def __init__(self, rasters, indices):
+        self.rasters = rasters
+        self.indices = np.asarray(indices, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        item = self.rasters[int(self.indices[index])]
+        item["sample_id"] = torch.tensor(int(self.indices[index]))
+        return {key: item[key] for key in PLANNER_BATCH_KEYS}
+
+
+def collate_planner(samples: list[dict]) -> dict[str, torch.Tensor]:
+    """Stack planner samples into a batch."""
+    return {key: torch.stack([sample[key] for sample in samples]) for key in PLANNER_BATCH_KEYS}
+
+
+@dataclass
+class L5ExperimentData:
+    """The Level 5 datasets of one experiment, with the interface of ``ExperimentData``."""
+
+    config: ExperimentConfig
+    target_rasters: object
+    source_train: Dataset
+    source_val: Dataset
+    source_test: Dataset
+    target_pool: np.ndarray
+    target_val: Dataset
+    target_test: Dataset
+    collator: object = collate_planner
+
+    def target_ids(self, n_target: int, seed: int) -> np.ndarray:
+        from peft_motion.data.splits import select_n_target
+
+        rule = self.config.data.n_target_rule
+        return select_n_target(self.target_pool, n_target, rule=rule, seed=seed if rule == "random" else None)
+
+    def target_subset(self, n_target: int, seed: int) -> PlannerSamples:
+        return PlannerSamples(self.target_rasters, self.target_ids(n_target, seed))
+
+
+def _rasters(config: ExperimentConfig, name: str, future_num_frames: int):
+    """The ``L5RasterDataset`` of selection ``data.<name>`` and the indices of its items with a logged future."""
+    from peft_motion.data.l5 import L5RasterDataset
+
+    selection = getattr(config.data, name)
+    where = f"{config.path}: field 'data.{name}'"
+    if not selection:
+        raise ConfigError(f"{where}: missing; a Level 5 experiment needs source, target, validation and test")
+    unknown = sorted(set(selection) - _SELECTION_KEYS)
+    if unknown or "zarr" not in selection:
+        raise ConfigError(f"{where}: expected keys {sorted(_SELECTION_KEYS)} with 'zarr', got {sorted(selection)}")
+    raster = dict(config.data.raster)
+    unknown = sorted(set(raster) - _RASTER_KEYS)
+    if unknown:
+        raise ConfigError(f"{config.path}: field 'data.raster': unknown keys {unknown}; valid: {sorted(_RASTER_KEYS)}")
+    zarr_path = config.data_root / selection["zarr"]
+    scenes = selection.get("scenes")
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="L5RasterDataset: no semantic_renderer")
+            if scenes is not None:
+                from peft_motion.data.l5 import open_zarr
+
+                start, end = scenes
+                scenes = np.arange(start, min(end, len(open_zarr(zarr_path).frame_intervals())))
+            rasters = L5RasterDataset(
+                zarr_path,
+                future_num_frames=future_num_frames,
+                step=int(selection.get("step", 1)),
+                route=selection.get("route"),
+                ratio=float(selection.get("ratio", 1.0)),
+                scene_indices=scenes,
+                **raster,
+            )
+    except (FileNotFoundError, ValueError, IndexError, TypeError) as error:
+        raise ConfigError(f"{where}: {error}") from None
+    scene_ends = rasters.data.frame_intervals()[rasters.scene_index, 1]
+    with_future = np.flatnonzero(rasters.frame_index + 1 < scene_ends)
+    if not len(with_future):
+        raise ConfigError(f"{where}: no frames with a logged future in {zarr_path} for {selection}")
+    return rasters, with_future
+
+
+def _frames(rasters, ids: np.ndarray) -> set:
+    return set(zip([str(rasters.data.path)] * len(ids), rasters.frame_index[ids].tolist()))
+
+
+def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
+    """Route-split datasets of a Level 5 experiment; checks raster vs model shapes, overlaps and N_target."""
+    from peft_motion.data.splits import random_split
+
+    steps = planner_config.future_num_frames
+    source_rasters, source_ids = _rasters(config, "source", steps)
+    expected = (planner_config.in_channels, planner_config.image_size, planner_config.image_size)
+    got = (source_rasters.num_channels, source_rasters.raster_size[1], source_rasters.raster_size[0])
+    if got != expected:
+        raise ConfigError(
+            f"{config.path}: data.raster gives rasters of {got} (channels, height, width) but the model expects "
+            f"{expected}; set model.overrides.in_channels / image_size or data.raster"
+        )
+    target_rasters, target_ids = _rasters(config, "target", steps)
+    val_rasters, val_ids = _rasters(config, "validation", steps)
+    test_rasters, test_ids = _rasters(config, "test", steps)
+    held_out = _frames(val_rasters, val_ids) | _frames(test_rasters, test_ids)
+    for name, rasters, ids in (("source", source_rasters, source_ids), ("target", target_rasters, target_ids)):
+        shared = len(_frames(rasters, ids) & held_out)
+        if shared:
+            raise ConfigError(f"{config.path}: data.{name} shares {shared} frames with data.validation / data.test")
+    if _frames(source_rasters, source_ids) & _frames(target_rasters, target_ids):
+        raise ConfigError(f"{config.path}: data.source and data.target share frames (use different routes or scenes)")
+    check_n_target(config, len(target_ids))
+    data = config.data
+    source = random_split(source_ids, val=data.source_split[1], test=data.source_split[2], seed=data.split_seed)
+    train_ids = (
+        source.train[: config.pretrain.max_train_windows] if config.pretrain.max_train_windows else source.train
+    )
+    if config.evaluation.max_test_windows:
+        test_ids = test_ids[: config.evaluation.max_test_windows]
+    return L5ExperimentData(
+        config=config,
+        target_rasters=target_rasters,
+        source_train=PlannerSamples(source_rasters, train_ids),
+        source_val=PlannerSamples(source_rasters, source.val),
+        source_test=PlannerSamples(source_rasters, source.test),
+        target_pool=target_ids,
+        target_val=PlannerSamples(val_rasters, val_ids),
+        target_test=PlannerSamples(test_rasters, test_ids),
+    )
