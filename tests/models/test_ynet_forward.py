@@ -188,3 +188,17 @@ def test_cws_without_observed_positions_is_rejected(kind):
     batch = make_batch(model)
     with pytest.raises(ValueError, match="use_cws needs `observed`"):
         model.predict(batch["scene"], batch["observed_maps"])
+
+
+def test_predictor_bias_prior_starts_below_the_bce_plateau(kind):
+    """Default init: loss ~ 2 * loss_scale * ln 2 (all logits ~0); the prior -log(H*W) starts far below it."""
+    default = tiny_model(kind)
+    batch = make_batch(default, batch=2, height=32, width=32)
+    primed = tiny_model(kind, predictor_bias_init=-torch.log(torch.tensor(32.0 * 32.0)).item())
+    for decoder in (primed.goal_decoder, primed.traj_decoder):
+        assert torch.allclose(decoder.predictor.bias, torch.full_like(decoder.predictor.bias, -6.9315), atol=1e-4)
+    assert not torch.allclose(default.goal_decoder.predictor.bias, primed.goal_decoder.predictor.bias)
+    args = (batch["scene"], batch["observed_maps"])
+    plateau = 2 * default.config.loss_scale * torch.log(torch.tensor(2.0))
+    assert abs(default(*args, future=batch["future"]).loss - plateau) < 0.1 * plateau
+    assert primed(*args, future=batch["future"]).loss < 0.1 * plateau

@@ -64,6 +64,10 @@ class YNetConfig(PreTrainedConfig):
         use_ttst, rel_threshold, ttst_num_samples, ttst_kmeans_tol, ttst_kmeans_iter_limit: Y-Net's test-time
             sampling trick (off in the MoSA experiments).
         use_cws, cws_sigma_factor, cws_ratio, cws_rot: Y-Net's conditional waypoint sampling (off in MoSA).
+        predictor_bias_init: initial bias of both decoders' 1x1 predictors. `None` keeps torch's default (the
+            authors'). Training from scratch then sits on a loss plateau near `2 * loss_scale * ln 2` until every
+            logit has been pushed down; a prior such as `-log(H * W)` (the mean of the sum-normalised targets)
+            starts below it. Only the initialisation changes: loaded checkpoints are unaffected.
     """
 
     model_type = "ynet"
@@ -92,6 +96,7 @@ class YNetConfig(PreTrainedConfig):
     cws_sigma_factor: float = 6.0
     cws_ratio: float = 2.0
     cws_rot: bool = True
+    predictor_bias_init: float | None = None
 
     def __post_init__(self, **kwargs):
         self.waypoints = [int(w) for w in self.waypoints]

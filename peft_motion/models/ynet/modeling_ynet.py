@@ -190,8 +190,14 @@ class YNetPreTrainedModel(PreTrainedModel):
         if isinstance(module, nn.Conv2d):
             init.kaiming_uniform_(module.weight, a=math.sqrt(5))
             if module.bias is not None:
-                bound = 1 / math.sqrt(module.weight[0].numel())
-                init.uniform_(module.bias, -bound, bound)
+                if self.config.predictor_bias_init is not None and module in self._predictors():
+                    init.constant_(module.bias, self.config.predictor_bias_init)
+                else:
+                    bound = 1 / math.sqrt(module.weight[0].numel())
+                    init.uniform_(module.bias, -bound, bound)
+
+    def _predictors(self) -> tuple[nn.Module, ...]:
+        return tuple(getattr(self, name).predictor for name in ("goal_decoder", "traj_decoder") if hasattr(self, name))
 
     # ---- heatmaps --------------------------------------------------------------------------------------------
 
