@@ -321,7 +321,10 @@ def _check_dataset_and_model(config: ExperimentConfig) -> None:
     path, data, model = config.path, config.data, config.model
     if (data.dataset == "l5") != (model.type == "vit_planner"):
         raise _fail(
-            path, "model.type", f"{model.type!r} does not fit data.dataset {data.dataset!r} (l5 needs vit_planner)"
+            path,
+            "model.type",
+            f"{model.type!r} does not fit data.dataset {data.dataset!r}: Level 5 data goes with vit_planner, "
+            "the other datasets with ynet / ynet_mod",
         )
     if data.dataset == "l5" and config.evaluation.num_samples != 1:
         raise _fail(path, "evaluation.num_samples", "the ViT planner predicts one trajectory: set it to 1")

@@ -182,7 +182,7 @@ def _scene_sources(config: ExperimentConfig, root: Path, scene_ids: list[str], k
     from peft_motion.data import ind
     from peft_motion.data.scenes import sdd_scene_file
 
-    if config.data.dataset == "ind":
+    if config.data.dataset == "ind":  # every scene with windows has a background: only masks can be missing
         found = ind.scene_masks(root) if kind == "mask" else ind.scene_backgrounds(root)
         sources = {sid: found.get(sid, root / "masks" / f"{sid}_mask.png") for sid in scene_ids}
     else:

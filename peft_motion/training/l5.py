@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -155,8 +156,12 @@ def _rasters(config: ExperimentConfig, name: str, future_num_frames: int):
     return rasters, with_future
 
 
-def _frames(rasters, ids: np.ndarray) -> set:
-    return set(zip([str(rasters.data.path)] * len(ids), rasters.frame_index[ids].tolist()))
+def _shared_frames(first: tuple, second: tuple) -> int:
+    """How many frames two ``(rasters, ids)`` selections share (0 unless they read the same zarr)."""
+    (rasters_a, ids_a), (rasters_b, ids_b) = first, second
+    if Path(rasters_a.data.path).resolve() != Path(rasters_b.data.path).resolve():
+        return 0
+    return np.intersect1d(rasters_a.frame_index[ids_a], rasters_b.frame_index[ids_b]).size
 
 
 def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
@@ -172,16 +177,18 @@ def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
             f"{config.path}: data.raster gives rasters of {got} (channels, height, width) but the model expects "
             f"{expected}; set model.overrides.in_channels / image_size or data.raster"
         )
-    target_rasters, target_ids = _rasters(config, "target", steps)
-    val_rasters, val_ids = _rasters(config, "validation", steps)
-    test_rasters, test_ids = _rasters(config, "test", steps)
-    held_out = _frames(val_rasters, val_ids) | _frames(test_rasters, test_ids)
-    for name, rasters, ids in (("source", source_rasters, source_ids), ("target", target_rasters, target_ids)):
-        shared = len(_frames(rasters, ids) & held_out)
-        if shared:
-            raise ConfigError(f"{config.path}: data.{name} shares {shared} frames with data.validation / data.test")
-    if _frames(source_rasters, source_ids) & _frames(target_rasters, target_ids):
+    selections = {name: _rasters(config, name, steps) for name in ("target", "validation", "test")}
+    selections["source"] = source_rasters, source_ids
+    for name in ("source", "target"):
+        for held_out in ("validation", "test"):
+            shared = _shared_frames(selections[name], selections[held_out])
+            if shared:
+                raise ConfigError(f"{config.path}: data.{name} shares {shared} frames with data.{held_out}")
+    if _shared_frames(selections["source"], selections["target"]):
         raise ConfigError(f"{config.path}: data.source and data.target share frames (use different routes or scenes)")
+    (target_rasters, target_ids), (val_rasters, val_ids), (test_rasters, test_ids) = (
+        selections[name] for name in ("target", "validation", "test")
+    )
     check_n_target(config, len(target_ids))
     data = config.data
     source = random_split(source_ids, val=data.source_split[1], test=data.source_split[2], seed=data.split_seed)

@@ -129,6 +129,14 @@ def test_route_split_and_the_authors_first_frames_subset(l5_root, tmp_path):
     assert set(data.target_test.rasters.scene_index[data.target_test.indices].tolist()) == {7, 8}
 
 
+def test_ratio_keeps_the_first_frames_of_the_lower_scenes_before_subsampling(l5_root, tmp_path):
+    ratio = {"scenes: [0, 6], step: 2}": "scenes: [0, 6], step: 2, ratio: 0.5}"}
+    _, data = _load(_config_file(tmp_path, l5_root, **ratio))
+    # lower scenes 3-5 hold 60 frames; the first 30 of them (scene 3 and half of scene 4), every 2nd
+    expected = UPPER_SCENES * SCENE_FRAMES + np.arange(0, 30, 2)
+    np.testing.assert_array_equal(data.target_rasters.frame_index[data.target_pool], expected)
+
+
 def test_open_loop_errors_use_only_available_steps():
     positions = torch.zeros(2, 3, 2)
     targets = torch.tensor([[[3.0, 4.0], [0.0, 1.0], [9.0, 9.0]], [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]])
@@ -163,8 +171,9 @@ def test_l5_benchmark_with_tiny_vit_writes_the_table(l5_root, tmp_path, capsys):
     [
         ("num_samples: 1", "num_samples: 20", "evaluation.num_samples"),
         ("in_channels: 2", "in_channels: 5", r"rasters of \(2, 32, 32\).*expects \(5, 32, 32\)"),
-        ("scenes: [7, 9], step: 4}", "scenes: [5, 9], step: 2}", "data.target shares .* frames"),
+        ("scenes: [7, 9], step: 4}", "scenes: [5, 9], step: 2}", "data.target shares .* frames with data.test"),
         ("drive.zarr, route: upper", "nowhere.zarr, route: upper", r"data.source.*nowhere.zarr"),
+        ("route: lower, scenes: [0, 6]", "route: upper, scenes: [0, 6]", "data.source and data.target share frames"),
         ("n_target: [4]", "n_target: [4, 500]", r"\[500\] larger than the target training set"),
         ("  validation: {zarr: drive.zarr, route: lower, scenes: [6, 7], step: 4}\n", "", "data.validation.*missing"),
     ],
@@ -177,7 +186,7 @@ def test_bad_l5_configs_fail_before_training(l5_root, tmp_path, old, new, messag
 def test_l5_data_with_a_heatmap_model_is_refused(l5_root, tmp_path):
     mosa = "    mosa: {learning_rate: 3.0e-3, r: 8, groups: [attention_qv], bias: all}\n"
     path = _config_file(tmp_path, l5_root, **{"type: vit_planner": "type: ynet", mosa: ""})
-    with pytest.raises(ConfigError, match="model.type.*l5 needs vit_planner"):
+    with pytest.raises(ConfigError, match="model.type.*Level 5 data goes with vit_planner"):
         load_experiment_config(path)
 
 
