@@ -200,3 +200,40 @@ def test_bad_ind_selections_fail_before_training(ind_world, tmp_path, old, new, 
 def test_root_without_ind_recordings_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match=r"data.root.*No inD recordings"):
         _load(_config_file(tmp_path, tmp_path / "empty"))
+
+
+def test_shipped_scenes234_to_1_config_runs_on_a_four_scene_world(tmp_path_factory, tmp_path):
+    from pathlib import Path
+
+    from peft_motion.data.synthetic import WorldConfig, write_world
+    from peft_motion.training.protocol import run_benchmark
+
+    world = tmp_path_factory.mktemp("ind_four_scenes")
+    root = write_world(world, seed=1, config=WorldConfig(sdd_scenes={}, ind_recordings=("00", "07", "18", "30")))[
+        "ind"
+    ]
+    shipped = Path(__file__).resolve().parents[2] / "experiments" / "ind_scenes234_to_1.yaml"
+    config = load_experiment_config(
+        shipped,
+        overrides={  # only the sizes change: the paper's data selection, methods, rates and schedule stay
+            "output_dir": str(tmp_path / "out"),
+            "show_progress": False,
+            "data": {"root": str(root), "target_val": 3, "target_test": 4},
+            "model": {"overrides": {"encoder_channels": [4, 4, 8, 8, 8], "decoder_channels": [8, 8, 8, 4, 4]}},
+            "pretrain": {"epochs": 1, "augment": False},
+            "adapt": {"epochs": 1, "n_target": [4], "seeds": [1]},
+            "evaluation": {"num_samples": 5, "num_rounds": 1},
+        },
+    )
+    assert {m.name: m.learning_rate for m in config.adapt.methods} == {
+        "full": 5e-5, "encoder": 5e-4, "parallel": 5e-5, "mosa": 5e-3
+    }  # fmt: skip
+    data = build_experiment_data(config, model_config(config))
+    source = np.concatenate([data.source_train.indices, data.source_val.indices, data.source_test.indices])
+    assert set(data.windows.scene_id[source]) == {"scene2", "scene3", "scene4"}
+    assert set(data.windows.scene_id[data.target_pool]) == {"scene1"}
+    result = run_benchmark(config, data)
+    records = ResultsLog(result.results).load()
+    assert sorted(records) == [f"{m}/n{n}/seed1" for m, n in
+                               (("encoder", 4), ("full", 4), ("generalization", 0), ("mosa", 4), ("parallel", 4))]  # fmt: skip
+    assert "| parallel |" in result.markdown and "generalization error" in result.markdown
