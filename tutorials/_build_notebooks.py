@@ -99,8 +99,43 @@ DATA_TOUR = [
 ]
 
 
+FEW_SHOT = [
+    ("md", "# The few-shot protocol\n\nPretrain Y-Net on one motion style, then adapt it to another from a handful of "
+     "samples with each method — the paper's experiment, here on a small synthetic world and a narrow network so it "
+     "runs in a minute on a CPU. `peft-motion benchmark experiments/sdd_ped_to_biker.yaml` runs the same protocol "
+     "on the real Stanford Drone Dataset."),
+    ("code", "import tempfile\nfrom pathlib import Path\n\nimport torch\n\nfrom peft_motion.data.synthetic import WorldConfig, write_world\n"
+     "from peft_motion.training import load_experiment_config, run_benchmark\n\ntorch.set_num_threads(1)\n"
+     "work = Path(tempfile.mkdtemp())\nwrite_world(work / \"world\", seed=0, config=WorldConfig(sdd_scenes={\"plaza\": 1}, sdd_duration=400.0, ind_recordings=()))"),
+    ("md", "An experiment is one YAML file: the data (source and target styles), the model, pretraining, the methods "
+     "with the paper's learning rates, N_target and seeds. `predictor_bias_init: -8.0` (about -log(64·64)) starts "
+     "the heatmaps near the mean of their sum-normalised targets: with the authors' initialisation a model trained "
+     "from scratch sits for thousands of steps on a plateau where every prediction is the same."),
+    ("code", "config_text = f\"\"\"\nname: tutorial\noutput_dir: {work / 'run'}\nshow_progress: false\ntorch_threads: 1\n"
+     "data:\n  dataset: synthetic\n  root: {work / 'world'}\n  mode: crop\n  crop_size: 64\n"
+     "  source: {{labels: [Pedestrian]}}\n  target: {{labels: [Biker]}}\n  target_val: 6\n  target_test: 12\n"
+     "model:\n  type: ynet\n  preset: sdd_shortterm\n  overrides:\n    resize_factor: 0.125\n"
+     "    encoder_channels: [8, 8, 16, 16, 16]\n    decoder_channels: [16, 16, 16, 8, 8]\n    predictor_bias_init: -8.0\n"
+     "pretrain:\n  epochs: 6\n  learning_rate: 1.0e-3\n  max_train_windows: 200\n"
+     "adapt:\n  epochs: 3\n  batch_size: 10\n  n_target: [10]\n  seeds: [1, 2]\n  methods:\n"
+     "    full: {{learning_rate: 5.0e-5}}\n    mosa: {{learning_rate: 3.0e-3, r: 3}}\n"
+     "evaluation:\n  num_samples: 20\n  num_rounds: 1\n  plot_scenes: 2\n\"\"\"\n"
+     "(work / \"tutorial.yaml\").write_text(config_text)\nconfig = load_experiment_config(work / \"tutorial.yaml\")"),
+    ("code", "result = run_benchmark(config)\nprint(result.markdown)"),
+    ("md", "Each run is one line of `results.jsonl`; running the benchmark again skips the runs already there."),
+    ("code", "lines = result.results.read_text().splitlines()\nprint(len(lines), \"runs logged\")\n"
+     "again = run_benchmark(config)\nassert len(again.results.read_text().splitlines()) == len(lines)"),
+    ("md", "Predictions of the pretrained model (left) and of the MoSA-adapted one (right) on target test windows."),
+    ("code", "from IPython.display import Image\n\nfrom peft_motion.training import plot_adaptation\n"
+     "from peft_motion.training.data import build_experiment_data\nfrom peft_motion.training.experiment import model_config\n\n"
+     "data = build_experiment_data(config, model_config(config))\n"
+     "adapted = config.output_dir / \"runs\" / \"mosa\" / \"n10\" / \"seed1\" / \"model\"\n"
+     "Image(str(plot_adaptation(config, data, adapted, work / \"mosa.png\", label=\"mosa, N=10\")))"),
+]
+
+
 def main() -> None:
-    notebooks = {"01_quickstart_mosa.ipynb": QUICKSTART, "02_data_tour.ipynb": DATA_TOUR}
+    notebooks = {"01_quickstart_mosa.ipynb": QUICKSTART, "02_data_tour.ipynb": DATA_TOUR, "03_few_shot_protocol.ipynb": FEW_SHOT}
     for name, cells in notebooks.items():
         nbformat.write(_notebook(cells), HERE / name)
         print("wrote", HERE / name)
