@@ -99,3 +99,20 @@ def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray] | None:
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:  # corrupt entry = a miss
         warnings.warn(f"Ignoring unreadable cache file {path} ({error}); it will be rebuilt.", stacklevel=2)
         return None
+
+
+def cached_arrays(
+    cache: Path | None, entry_name: str, sources, settings: dict, build: Callable[[], dict[str, np.ndarray]]
+) -> dict[str, np.ndarray]:
+    """``build()``'s arrays, read from ``cache / f"{entry_name}-{key}.npz"`` when present, else built and saved.
+
+    The key covers the ``sources`` files (path, size, mtime) and ``settings``; ``cache=None`` always builds.
+    """
+    if cache is None:
+        return build()
+    entry = cache / f"{entry_name}-{cache_key(sources, **settings)}.npz"
+    arrays = load_npz(entry)
+    if arrays is None:
+        arrays = build()
+        save_npz(entry, arrays)
+    return arrays

@@ -16,13 +16,14 @@ import csv
 import io
 import os
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from .cache import cache_key, load_npz, resolve_cache_dir, save_npz
-from .sdd import Windows, average_speed, window_rows
+from .cache import cached_arrays, resolve_cache_dir
+from .sdd import Windows, average_speed, gather_windows, resolve_obs_len, window_rows
 
 
 __all__ = [
@@ -49,7 +50,6 @@ CLASSES = ("pedestrian", "bicycle", "car", "truck_bus")
 BACKGROUND_SCALE_DOWN = 12  # XX_background.png is the orthophoto downscaled by 12 (drone-dataset-tools, lxd-io)
 SHORT_TERM = {"step": 10, "window": 20, "stride": 20, "obs_len": 8}  # 25 fps → 2.5 fps, 8 + 12
 LONG_TERM = {"step": 25, "window": 35, "stride": 35, "obs_len": 5}  # 25 fps → 1 fps, 5 + 30
-_DEFAULT_OBS_LEN = {SHORT_TERM["window"]: SHORT_TERM["obs_len"], LONG_TERM["window"]: LONG_TERM["obs_len"]}
 # MoSA filters car, truck_bus (and short-term pedestrian) windows with avg_vel >= 0.2 px/frame.
 VEHICLE_MIN_AVG_SPEED = 0.2
 # Window track ids are recordingId * TRACK_ID_STRIDE + trackId, unique across the recordings of a scene.
@@ -254,12 +254,7 @@ def _window_recording(folder: Path, recording: str, *, step, window, stride, sca
     track_id = tracks["recordingId"][inside] * TRACK_ID_STRIDE + tracks["trackId"][inside]
     frame, label_code = tracks["frame"][inside], label_code[inside]
     index = window_rows(track_id, frame, step=step, window=window, stride=stride, split_gaps=split_gaps)
-    return {
-        "label_code": label_code[index[:, 0]],
-        "track_id": track_id[index[:, 0]],
-        "frames": frame[index],
-        "xy": xy[index],
-    }
+    return gather_windows(index, label_code, track_id, frame, xy)
 
 
 def load_windows(
@@ -297,10 +292,7 @@ def load_windows(
     ``scene_id`` is the authors' scene name, ``label`` the inD class and ``track_id`` is
     ``recordingId * TRACK_ID_STRIDE + trackId`` (see `split_track_id`). Windows are ordered by recording, track, time.
     """
-    if obs_len is None:
-        if window not in _DEFAULT_OBS_LEN:
-            raise ValueError(f"obs_len is needed for window={window} (known defaults: {_DEFAULT_OBS_LEN}).")
-        obs_len = _DEFAULT_OBS_LEN[window]
+    obs_len = resolve_obs_len(window, obs_len)
     if classes is not None:
         classes = [classes] if isinstance(classes, str) else list(classes)
         unknown = sorted(set(classes) - set(CLASSES))
@@ -336,16 +328,22 @@ def load_windows(
     for recording in tqdm(selected, desc="inD recordings", unit="recording", disable=not show_progress):
         folder = found[recording]
         sources = [folder / f"{recording}_{name}.csv" for name in ("tracks", "tracksMeta", "recordingMeta")]
-        arrays = None
-        if cache is not None:
-            entry = cache / "ind" / f"{recording}-{cache_key([_require(p) for p in sources], **settings)}.npz"
-            arrays = load_npz(entry)
-        if arrays is None:
-            arrays = _window_recording(
-                folder, recording, step=step, window=window, stride=stride, scale=scale, split_gaps=split_gaps
-            )
-            if cache is not None:
-                save_npz(entry, arrays)
+        arrays = cached_arrays(
+            cache and cache / "ind",
+            recording,
+            [_require(p) for p in sources],
+            settings,
+            partial(
+                _window_recording,
+                folder,
+                recording,
+                step=step,
+                window=window,
+                stride=stride,
+                scale=scale,
+                split_gaps=split_gaps,
+            ),
+        )
         avg_speed = average_speed(arrays["xy"], arrays["frames"], obs_len)
         keep = np.ones(len(arrays["xy"]), dtype=bool)
         if class_codes is not None:

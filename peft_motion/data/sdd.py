@@ -17,12 +17,13 @@ import io
 import os
 from collections import Counter
 from dataclasses import dataclass, field, fields
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from .cache import cache_key, load_npz, resolve_cache_dir, save_npz
+from .cache import cached_arrays, resolve_cache_dir
 
 
 LABELS = ("Pedestrian", "Biker", "Skater", "Cart", "Car", "Bus")
@@ -247,12 +248,26 @@ def _window_file(path: Path, *, step: int, window: int, stride: int, keep_first_
     label_code = rows[:, 9].astype(np.int64)
     xy = np.stack([(rows[:, 1] + rows[:, 3]) / 2, (rows[:, 2] + rows[:, 4]) / 2], axis=-1).astype(np.float32)
     index = window_rows(track_id, frame, step=step, window=window, stride=stride, group=label_code)
+    return gather_windows(index, label_code, track_id, frame, xy)
+
+
+def gather_windows(index: np.ndarray, label_code, track_id, frame, xy) -> dict[str, np.ndarray]:
+    """Per-window arrays (what the readers cache) from per-row arrays and the `(N, window)` row `index`."""
     return {
         "label_code": label_code[index[:, 0]],
         "track_id": track_id[index[:, 0]],
         "frames": frame[index],
         "xy": xy[index],
     }
+
+
+def resolve_obs_len(window: int, obs_len: int | None) -> int:
+    """`obs_len`, or the standard one for the short-term (20 → 8) and long-term (35 → 5) windows."""
+    if obs_len is not None:
+        return obs_len
+    if window not in _DEFAULT_OBS_LEN:
+        raise ValueError(f"obs_len is needed for window={window} (known defaults: {_DEFAULT_OBS_LEN}).")
+    return _DEFAULT_OBS_LEN[window]
 
 
 def load_windows(
@@ -283,10 +298,7 @@ def load_windows(
 
     Windows are ordered by scene id, then track id, then time; that order defines window ids.
     """
-    if obs_len is None:
-        if window not in _DEFAULT_OBS_LEN:
-            raise ValueError(f"obs_len is needed for window={window} (known defaults: {_DEFAULT_OBS_LEN}).")
-        obs_len = _DEFAULT_OBS_LEN[window]
+    obs_len = resolve_obs_len(window, obs_len)
     if labels is not None:
         labels = [labels] if isinstance(labels, str) else list(labels)
         unknown = sorted(set(labels) - set(LABELS))
@@ -301,14 +313,13 @@ def load_windows(
     parts = []
     for scene_id in tqdm(requested, desc="SDD videos", unit="video", disable=not show_progress):
         path = files[scene_id]
-        arrays = None
-        if cache is not None:
-            entry = cache / "sdd" / f"{scene_id}-{cache_key([path], **settings)}.npz"
-            arrays = load_npz(entry)
-        if arrays is None:
-            arrays = _window_file(path, step=step, window=window, stride=stride, keep_first_row=keep_first_row)
-            if cache is not None:
-                save_npz(entry, arrays)
+        arrays = cached_arrays(
+            cache and cache / "sdd",
+            scene_id,
+            [path],
+            settings,
+            partial(_window_file, path, step=step, window=window, stride=stride, keep_first_row=keep_first_row),
+        )
         keep = (
             np.ones(len(arrays["xy"]), dtype=bool)
             if label_codes is None
