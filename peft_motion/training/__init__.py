@@ -1,6 +1,7 @@
 """Training and the paper's protocol: ``MotionTrainer``, experiment configs, the benchmark and its tables."""
 
 from .config import ConfigError, ExperimentConfig, load_experiment_config
+from .l5 import build_l5_data, open_loop_errors
 from .protocol import BenchmarkResult, plan_runs, plot_adaptation, run_benchmark
 from .results import GENERALIZATION, ResultsLog, write_tables
 from .trainer import LR_SCHEDULES, MotionTrainer, early_stopping, motion_training_arguments
@@ -14,9 +15,11 @@ __all__ = [
     "ExperimentConfig",
     "MotionTrainer",
     "ResultsLog",
+    "build_l5_data",
     "early_stopping",
     "load_experiment_config",
     "motion_training_arguments",
+    "open_loop_errors",
     "plan_runs",
     "plot_adaptation",
     "run_benchmark",
