@@ -34,9 +34,9 @@ adapt:
   seeds: [1, 2, 3, 4, 5]
   methods:
     full: {learning_rate: 5.0e-5}
-    encoder: {learning_rate: 5.0e-4}
-    parallel: {learning_rate: 5.0e-5}
-    mosa: {learning_rate: 5.0e-3, r: 1}
+    encoder: {learning_rate: 5.0e-4, selection_window: 9}
+    parallel: {learning_rate: 5.0e-5, selection_window: 9}
+    mosa: {learning_rate: 5.0e-3, r: 1, selection_window: 9}
 evaluation:
   num_samples: 20
   num_rounds: 3

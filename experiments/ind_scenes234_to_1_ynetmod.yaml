@@ -33,12 +33,12 @@ adapt:
   methods:
     full: {learning_rate: 5.0e-5}
     encoder: {learning_rate: 5.0e-4}
-    mosa_S: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: S}
-    mosa_A: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: A}
-    mosa_F: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: F}
-    mosa_S+F: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: S+F}
-    mosa_A+F: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: A+F}
-    mosa_S+A+F: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: S+A+F}
+    mosa_S: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: S, selection_window: 9}
+    mosa_A: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: A, selection_window: 9}
+    mosa_F: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: F, selection_window: 9}
+    mosa_S+F: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: S+F, selection_window: 9}
+    mosa_A+F: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: A+F, selection_window: 9}
+    mosa_S+A+F: {method: mosa, learning_rate: 5.0e-3, r: 1, groups: S+A+F, selection_window: 9}
 evaluation:
   num_samples: 20
   num_rounds: 3

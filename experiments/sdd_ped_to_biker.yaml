@@ -3,6 +3,8 @@
 # Learning rates, epochs, early stop and the step decay are the authors' (scripts/sdd/ped_to_biker,
 # reference-implementation.md §4.4); MoSA rank 3 as the paper's appendix states. Set the data root with
 # PEFT_MOTION_DATA_ROOT or data.root (the folder holding annotations/ and masks/).
+# selection_window: 9 is the authors' --smooth_val (selection on the mean of the last 9 validation ADEs), set
+# where their scripts set it; unlike their code, the weights kept are those of the best-scoring epoch.
 name: sdd_ped_to_biker
 output_dir: runs/sdd_ped_to_biker
 data:
@@ -40,7 +42,7 @@ adapt:
     full: {learning_rate: 5.0e-5}
     encoder: {learning_rate: 5.0e-4}
     parallel: {learning_rate: 5.0e-5}
-    mosa: {learning_rate: 3.0e-3, r: 3}
+    mosa: {learning_rate: 3.0e-3, r: 3, selection_window: 9}
 evaluation:
   num_samples: 20
   num_rounds: 3                   # test() averages 3 sampling rounds

@@ -37,5 +37,5 @@ def test_readme_shows_the_two_commands_that_ci_and_make_provide():
     readme = (REPO / "README.md").read_text()
     assert readme.index("make demo") < readme.index("make test")
     makefile = (REPO / "Makefile").read_text()
-    assert re.search(r"^demo:", makefile, re.M) and re.search(r"^test:", makefile, re.M)
+    assert re.search(r"^demo:", makefile, re.MULTILINE) and re.search(r"^test:", makefile, re.MULTILINE)
     assert "make test" in (REPO / ".ci" / "run").read_text()

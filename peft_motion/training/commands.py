@@ -16,8 +16,12 @@ def add_training_commands(subparsers) -> None:
     """Add the training commands to the ``peft-motion`` sub-command parsers."""
     pretrain = subparsers.add_parser("pretrain", help="Pretrain the forecaster on the source domain.")
     _add_config(pretrain)
-    pretrain.add_argument("--augment", action=argparse.BooleanOptionalAction, default=None,
-                          help="the paper's x8 rotation/flip augmentation (default: the config's)")
+    pretrain.add_argument(
+        "--augment",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the paper's x8 rotation/flip augmentation (default: the config's)",
+    )
     pretrain.add_argument("--epochs", type=int, default=None, help="override pretrain.epochs")
     pretrain.set_defaults(handler=_pretrain)
 
@@ -95,7 +99,9 @@ def _data(config):
 def _pretrain(args) -> int:
     from peft_motion.training.experiment import pretrain
 
-    overrides = {key: value for key, value in (("augment", args.augment), ("epochs", args.epochs)) if value is not None}
+    overrides = {
+        key: value for key, value in (("augment", args.augment), ("epochs", args.epochs)) if value is not None
+    }
     config = _load(args, pretrain=overrides)
     final = pretrain(config, _data(config))
     print(f"Pretrained model: {final}")

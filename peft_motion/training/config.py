@@ -110,6 +110,8 @@ class TrainConfig:
     lr_gamma: float = 0.1
     early_stop: int | None = None
     max_steps: int = -1
+    # Model selection on the mean of the last N validation ADEs (the authors' --smooth_val uses 9); 1 = raw ADE.
+    selection_window: int = 1
 
 
 @dataclass
@@ -129,6 +131,7 @@ class MethodSpec:
     method: str
     learning_rate: float
     options: dict = field(default_factory=dict)
+    selection_window: int | None = None  # None: the adapt section's
 
 
 @dataclass
@@ -234,9 +237,20 @@ def _methods(values: Any, path: Path, model_type: str) -> list[MethodSpec]:
         if "learning_rate" not in options:
             raise _fail(path, where, "missing learning_rate (the paper sets one per method)")
         learning_rate = float(options.pop("learning_rate"))
+        selection_window = options.pop("selection_window", None)
+        if selection_window is not None and (not isinstance(selection_window, int) or selection_window < 1):
+            raise _fail(path, f"{where}.selection_window", f"expected an integer >= 1, got {selection_window!r}")
         if "groups" in options:
             options["groups"] = normalise_groups(options["groups"], path, f"{where}.groups", model_type)
-        specs.append(MethodSpec(name=str(name), method=method, learning_rate=learning_rate, options=options))
+        specs.append(
+            MethodSpec(
+                name=str(name),
+                method=method,
+                learning_rate=learning_rate,
+                options=options,
+                selection_window=selection_window,
+            )
+        )
     return specs
 
 
@@ -245,6 +259,8 @@ def _check_train(config: TrainConfig, path: Path, prefix: str) -> None:
         raise _fail(path, f"{prefix}.lr_schedule", f"expected one of {list(LR_SCHEDULES)}, got {config.lr_schedule!r}")
     if config.epochs < 1 or config.batch_size < 1:
         raise _fail(path, prefix, f"epochs and batch_size must be >= 1, got {config.epochs} and {config.batch_size}")
+    if not isinstance(config.selection_window, int) or config.selection_window < 1:
+        raise _fail(path, f"{prefix}.selection_window", f"expected an integer >= 1, got {config.selection_window!r}")
     for name in ("learning_rate", "lr_gamma"):
         setattr(config, name, float(getattr(config, name)))
 

@@ -16,7 +16,7 @@ from transformers import EarlyStoppingCallback, set_seed
 from transformers.trainer_utils import get_last_checkpoint
 
 from peft_motion.training.config import ConfigError, ExperimentConfig, MethodSpec, TrainConfig, check_checkpoint_fits
-from peft_motion.training.trainer import MotionTrainer, early_stopping, motion_training_arguments
+from peft_motion.training.trainer import MotionTrainer, motion_training_arguments, selection_callbacks
 
 
 __all__ = ["AdaptationResult", "adapt", "evaluate", "load_model", "model_config", "new_model", "pretrain", "train"]
@@ -83,9 +83,13 @@ def train(
     config: ExperimentConfig,
     seed: int,
     resume: bool = True,
+    selection_window: int = 1,
 ) -> MotionTrainer:
-    """Train with selection on validation ADE and the configured schedule/early stop; resumes from its checkpoints."""
+    """Train with selection on validation ADE (smoothed over ``selection_window`` evaluations) and the configured
+    schedule/early stop; resumes from its checkpoints."""
     evaluation = config.evaluation
+    metric, callbacks = selection_callbacks(f"min_ade_{evaluation.num_samples}", selection_window, settings.early_stop)
+    evaluate_each_epoch = data_val is not None
     args = motion_training_arguments(
         str(output_dir),
         learning_rate=learning_rate,
@@ -94,8 +98,9 @@ def train(
         batch_size=settings.batch_size,
         seed=seed,
         num_samples=evaluation.num_samples,
-        evaluate=data_val is not None,
+        evaluate=evaluate_each_epoch,
         show_progress=config.show_progress,
+        **({"metric_for_best_model": metric} if evaluate_each_epoch else {}),
     )
     trainer = MotionTrainer(
         model=model,
@@ -108,7 +113,7 @@ def train(
         lr_schedule=settings.lr_schedule,
         lr_milestones=settings.lr_milestones,
         lr_gamma=settings.lr_gamma,
-        callbacks=early_stopping(settings.early_stop) if data_val is not None else [],
+        callbacks=callbacks if evaluate_each_epoch else [],
     )
     last = get_last_checkpoint(str(output_dir)) if resume and output_dir.is_dir() else None
     trainer.train(resume_from_checkpoint=last)
@@ -120,7 +125,9 @@ def evaluate(trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "te
     trainer.num_rounds = num_rounds
     trainer.remove_callback(EarlyStoppingCallback)  # it would look for the validation metric in test metrics
     metrics = trainer.evaluate(dataset, metric_key_prefix=prefix)
-    return {key.removeprefix(f"{prefix}_"): value for key, value in metrics.items() if key.startswith(f"{prefix}_min_")}
+    return {
+        key.removeprefix(f"{prefix}_"): value for key, value in metrics.items() if key.startswith(f"{prefix}_min_")
+    }
 
 
 def evaluation_trainer(model, config: ExperimentConfig, collator, output_dir: Path, seed: int = 1) -> MotionTrainer:
@@ -135,9 +142,7 @@ def evaluation_trainer(model, config: ExperimentConfig, collator, output_dir: Pa
         evaluate=False,
         show_progress=config.show_progress,
     )
-    return MotionTrainer(
-        model=model, args=args, data_collator=collator, num_samples=config.evaluation.num_samples
-    )
+    return MotionTrainer(model=model, args=args, data_collator=collator, num_samples=config.evaluation.num_samples)
 
 
 def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, resume: bool = True) -> Path:
@@ -158,6 +163,7 @@ def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, res
         config,
         seed=config.data.split_seed,
         resume=resume,
+        selection_window=settings.selection_window,
     )
     trainer.save_model(str(final))
     return final
@@ -165,7 +171,9 @@ def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, res
 
 def pretrained_checkpoint(config: ExperimentConfig) -> Path:
     """The configured pretrained model, or the one ``pretrain`` writes."""
-    return Path(config.pretrain.checkpoint) if config.pretrain.checkpoint else config.output_dir / "pretrained" / "model"
+    return (
+        Path(config.pretrain.checkpoint) if config.pretrain.checkpoint else config.output_dir / "pretrained" / "model"
+    )
 
 
 @dataclass
@@ -214,6 +222,7 @@ def adapt(
         method.learning_rate,
         config,
         seed=seed,
+        selection_window=method.selection_window or config.adapt.selection_window,
     )
     metrics = evaluate(trainer, data.target_test, config.evaluation.num_rounds)
     model_dir = run_dir / "model"
@@ -239,4 +248,6 @@ def generalization_error(config: ExperimentConfig, data, seed: int, work_dir: Pa
     """Metrics of the pretrained model on the target test set (no adaptation)."""
     model = load_model(config, pretrained or pretrained_checkpoint(config))
     trainer = evaluation_trainer(model, config, data.collator, work_dir, seed=seed)
-    return evaluate(trainer, data.target_test, config.evaluation.num_rounds), sum(p.numel() for p in model.parameters())
+    return evaluate(trainer, data.target_test, config.evaluation.num_rounds), sum(
+        p.numel() for p in model.parameters()
+    )

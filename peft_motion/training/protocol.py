@@ -94,7 +94,9 @@ def _records(config: ExperimentConfig, data, pending: list, pretrained: Path, wo
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_setup, initargs=(config, pretrained)) as pool:
+    with ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_worker_setup, initargs=(config, pretrained)
+    ) as pool:
         for future in as_completed([pool.submit(_worker_run, run) for run in pending]):
             yield future.result()
 
@@ -115,7 +117,9 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     pending = [run for run in plan_runs(config) if run_id(*run) not in done]
     workers = min(config.workers, len(pending)) if state.num_processes == 1 else 1
     progress = tqdm(
-        total=len(pending), desc=f"benchmark {config.name}", unit="run",
+        total=len(pending),
+        desc=f"benchmark {config.name}",
+        unit="run",
         disable=not config.show_progress or not state.is_main_process,
     )
     for record in _records(config, data, pending, pretrained, workers):
@@ -130,8 +134,11 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     if state.is_main_process:
         k = config.evaluation.num_samples
         paths = write_tables(
-            records, config.output_dir, metrics=(f"min_fde_{k}", f"min_ade_{k}"),
-            methods=[m.name for m in config.adapt.methods], unit=_metric_unit(config),
+            records,
+            config.output_dir,
+            metrics=(f"min_fde_{k}", f"min_ade_{k}"),
+            methods=[m.name for m in config.adapt.methods],
+            unit=_metric_unit(config),
         )
     state.wait_for_everyone()
     table_md, table_csv, markdown = paths

@@ -51,7 +51,9 @@ class ResultsLog:
             try:
                 record = json.loads(line)
             except json.JSONDecodeError:
-                warnings.warn(f"{self.path}:{number}: skipping a line that is not JSON (interrupted write?): {line[:60]!r}")
+                warnings.warn(
+                    f"{self.path}:{number}: skipping a line that is not JSON (interrupted write?): {line[:60]!r}"
+                )
                 continue
             records[run_id(record["method"], record["n_target"], record["seed"])] = record
         return records
@@ -101,7 +103,9 @@ def _markdown_table(summary: dict, metric: str, methods: list[str], n_targets: l
 
     generalization = summary.get((GENERALIZATION, 0))
     if generalization is not None:
-        lines.append(f"| generalization error (no adaptation) | 0 | {' | '.join([cell(generalization)] * len(n_targets))} |")
+        lines.append(
+            f"| generalization error (no adaptation) | 0 | {' | '.join([cell(generalization)] * len(n_targets))} |"
+        )
     for method in methods:
         trainable = next((s["trainable"] for (m, _), s in summary.items() if m == method), None)
         cells = [cell(summary.get((method, n))) for n in n_targets]

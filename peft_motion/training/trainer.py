@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import torch
-from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, TrainingArguments
+from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, TrainerCallback, TrainingArguments
 
 from peft_motion.metrics import topk_displacement_errors
 
@@ -77,6 +77,36 @@ def early_stopping(patience: int | None) -> list:
     return [] if not patience else [EarlyStoppingCallback(early_stopping_patience=patience)]
 
 
+class SmoothedSelection(TrainerCallback):
+    """Model selection on the mean of the last ``window`` validation values of ``metric`` (the authors' ``--smooth_val``).
+
+    Each evaluation gets ``eval_smoothed_<metric>`` (the mean over the last ``min(window, evaluations so far)``
+    values), which ``metric_for_best_model="smoothed_<metric>"`` and early stopping then read. Unlike the authors'
+    code, the checkpoint kept is the one of the epoch that scored best, not the weights of five epochs earlier.
+    Add it before :class:`EarlyStoppingCallback` so that the smoothed value exists when that one reads it.
+    """
+
+    def __init__(self, metric: str, window: int):
+        if window < 1:
+            raise ValueError(f"SmoothedSelection: window must be >= 1, got {window}")
+        self.metric, self.window = metric, window
+        self.history: list[float] = []
+
+    def on_evaluate(self, args, state, control, metrics=None, **kwargs):
+        value = (metrics or {}).get(f"eval_{self.metric}")
+        if value is not None:  # other evaluations (a test set with another prefix) are left alone
+            self.history.append(float(value))
+            recent = self.history[-self.window :]
+            metrics[f"eval_smoothed_{self.metric}"] = sum(recent) / len(recent)
+
+
+def selection_callbacks(metric: str, window: int, patience: int | None) -> tuple[str, list]:
+    """``metric_for_best_model`` and the callbacks of the paper's selection: raw (``window=1``) or smoothed."""
+    if window == 1:
+        return metric, early_stopping(patience)
+    return f"smoothed_{metric}", [SmoothedSelection(metric, window), *early_stopping(patience)]
+
+
 class MotionTrainer(Trainer):
     """Trainer for models with ``model(scene, observed_maps, future) -> loss`` and ``model.predict``, and for raster
     planners (``ViTPlanner``: batches with ``image``), which predict one trajectory (``num_samples=1``) scored open
@@ -116,9 +146,7 @@ class MotionTrainer(Trainer):
         self.lr_schedule = lr_schedule
         self.lr_milestones = tuple(lr_milestones)
         self.lr_gamma = lr_gamma
-        self.metric_names = tuple(
-            f"min_{name}_{num_samples}" for name in ("ade", "fde", "joint_ade", "joint_fde")
-        )
+        self.metric_names = tuple(f"min_{name}_{num_samples}" for name in ("ade", "fde", "joint_ade", "joint_fde"))
         if self.compute_metrics is None:
             self.compute_metrics = self.topk_metrics
         # Heatmap targets have no token count: never pass num_items_in_batch to the model.
@@ -163,7 +191,9 @@ class MotionTrainer(Trainer):
         from peft_motion.training.l5 import open_loop_errors
 
         if self.num_samples != 1:
-            raise ValueError(f"a raster planner predicts one trajectory: num_samples must be 1, got {self.num_samples}")
+            raise ValueError(
+                f"a raster planner predicts one trajectory: num_samples must be 1, got {self.num_samples}"
+            )
         positions = self.accelerator.unwrap_model(model)(image=inputs["image"]).positions
         ade, fde = open_loop_errors(positions, inputs["target_positions"], inputs["target_availabilities"])
         return torch.stack([ade, fde, ade, fde], dim=-1)  # with one prediction the joint best-of-1 is the same

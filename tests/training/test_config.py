@@ -60,6 +60,8 @@ def test_missing_config_file_is_a_clear_error(tmp_path):
         ("type: ynet_mod", "type: transformer", "model.type"),
         ("n_target: [5]", "n_target: [5]\n  lr_schedule: cosine", "lr_schedule"),
         ("name: t", "name: t\nbogus: 1", "unknown top-level keys"),
+        ("n_target: [5]", "n_target: [5]\n  selection_window: 0", r"adapt.selection_window.*integer >= 1"),
+        ("full: {learning_rate: 5.0e-5}", "full: {learning_rate: 5.0e-5, selection_window: -2}", r"full.selection_window"),
         ("root: world}", "root: world, colour: red}", r"'data'.*unknown keys \['colour'\]"),
     ],
 )

@@ -5,7 +5,12 @@ import torch
 from transformers import TrainerCallback
 
 from peft_motion.training.experiment import new_model
-from peft_motion.training.trainer import MotionTrainer, motion_training_arguments
+from peft_motion.training.trainer import (
+    MotionTrainer,
+    SmoothedSelection,
+    motion_training_arguments,
+    selection_callbacks,
+)
 
 
 def _trainer(config, data, out, model=None, epochs=2, schedule="constant", callbacks=None, **arguments):
@@ -66,6 +71,33 @@ def test_best_validation_ade_checkpoint_is_reloaded_at_the_end(tiny_setup, tmp_p
     best = trainer.state.best_metric
     assert best == min(e["eval_min_ade_5"] for e in trainer.state.log_history if "eval_min_ade_5" in e)
     assert trainer.evaluate()["eval_min_ade_5"] == pytest.approx(best)
+
+
+def test_smoothed_selection_averages_the_last_window_of_validation_ades():
+    callback = SmoothedSelection("min_ade_5", window=2)
+    seen = []
+    for value in (5.0, 1.0, 9.0, 9.0):
+        metrics = {"eval_min_ade_5": value}
+        callback.on_evaluate(None, None, None, metrics=metrics)
+        seen.append(metrics["eval_smoothed_min_ade_5"])
+    assert seen == [5.0, 3.0, 5.0, 9.0]
+    test_metrics = {"test_min_ade_5": 1.0}
+    callback.on_evaluate(None, None, None, metrics=test_metrics)  # another prefix: untouched, not recorded
+    assert test_metrics == {"test_min_ade_5": 1.0} and len(callback.history) == 4
+    assert selection_callbacks("min_ade_5", 1, None) == ("min_ade_5", [])
+
+
+def test_smoothed_selection_keeps_the_checkpoint_with_the_best_smoothed_ade(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    metric, callbacks = selection_callbacks("min_ade_5", 2, None)
+    trainer = _trainer(config, data, tmp_path, epochs=3, callbacks=callbacks, metric_for_best_model=metric)
+    trainer.train()
+    raw = [e["eval_min_ade_5"] for e in trainer.state.log_history if "eval_min_ade_5" in e]
+    assert callbacks[0].history == pytest.approx(raw) and len(raw) == 3
+    smoothed = [raw[0], (raw[0] + raw[1]) / 2, (raw[1] + raw[2]) / 2]
+    assert trainer.state.best_metric == pytest.approx(min(smoothed))
+    best_epoch = smoothed.index(min(smoothed)) + 1
+    assert trainer.state.best_model_checkpoint.endswith(f"checkpoint-{best_epoch * 2}")  # 8 windows / batch 4
 
 
 def test_evaluation_sampling_is_seeded_and_repeatable(tiny_setup, tmp_path):
