@@ -106,7 +106,8 @@ def cached_arrays(
 ) -> dict[str, np.ndarray]:
     """``build()``'s arrays, read from ``cache / f"{entry_name}-{key}.npz"`` when present, else built and saved.
 
-    The key covers the ``sources`` files (path, size, mtime) and ``settings``; ``cache=None`` always builds.
+    ``entry_name`` may hold a sub-folder (``"sdd/deathCircle_2"``). The key covers the ``sources`` files (path,
+    size, mtime) and ``settings``; ``cache=None`` always builds.
     """
     if cache is None:
         return build()

@@ -329,8 +329,8 @@ def load_windows(
         folder = found[recording]
         sources = [folder / f"{recording}_{name}.csv" for name in ("tracks", "tracksMeta", "recordingMeta")]
         arrays = cached_arrays(
-            cache and cache / "ind",
-            recording,
+            cache,
+            f"ind/{recording}",
             [_require(p) for p in sources],
             settings,
             partial(

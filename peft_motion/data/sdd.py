@@ -314,8 +314,8 @@ def load_windows(
     for scene_id in tqdm(requested, desc="SDD videos", unit="video", disable=not show_progress):
         path = files[scene_id]
         arrays = cached_arrays(
-            cache and cache / "sdd",
-            scene_id,
+            cache,
+            f"sdd/{scene_id}",
             [path],
             settings,
             partial(_window_file, path, step=step, window=window, stride=stride, keep_first_row=keep_first_row),

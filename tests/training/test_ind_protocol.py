@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from training_configs import load_with_data, write_config
 
 from peft_motion.cli import main
 from peft_motion.training.config import DATA_ROOT_ENV, ConfigError, load_experiment_config
@@ -66,18 +67,7 @@ def _isolated(tmp_path, monkeypatch):
 
 
 def _config_file(tmp_path, root, **replacements):
-    text = TINY_IND.format(out=tmp_path / "out", root=root)
-    for old, new in replacements.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    path = tmp_path / "ind.yaml"
-    path.write_text(text)
-    return path
-
-
-def _load(path):
-    config = load_experiment_config(path)
-    return config, build_experiment_data(config, model_config(config))
+    return write_config(TINY_IND, tmp_path, root, "ind", **replacements)
 
 
 def test_ind_benchmark_on_synthetic_recordings_writes_the_table(ind_world, tmp_path, capsys):
@@ -110,7 +100,7 @@ def test_ind_windows_follow_horizon_classes_scenes_and_speed_filter(ind_world, t
             "max_train_windows: 20": "max_train_windows: null",
         },
     )
-    _, data = _load(path)
+    _, data = load_with_data(path)
     windows = data.windows
     assert windows.window == 35 and windows.obs_len == 5  # long term: 5 + 30 at 1 fps
     assert set(np.diff(windows.frames, axis=1).ravel().tolist()) == {ind.LONG_TERM["step"]}
@@ -150,7 +140,7 @@ def test_missing_masks_without_segmentation_is_a_config_error_naming_the_fix(ind
     root = tmp_path / "no_masks"
     shutil.copytree(ind_world / "data", root / "data")
     with pytest.raises(ConfigError, match=r"no scene mask for \['scene1'\].*set data.segmentation"):
-        _load(_config_file(tmp_path, root))
+        load_with_data(_config_file(tmp_path, root))
 
 
 def test_segmentation_checkpoint_that_is_missing_or_unloadable_is_a_config_error(ind_world, tmp_path):
@@ -161,7 +151,7 @@ def test_segmentation_checkpoint_that_is_missing_or_unloadable_is_a_config_error
     checkpoint.write_bytes(b"not a checkpoint")
     broken = _config_file(tmp_path, ind_world, **{"mode: scene": f"mode: scene\n  segmentation: {checkpoint}"})
     with pytest.raises(ConfigError, match=r"data.segmentation.*cannot load"):
-        _load(broken)
+        load_with_data(broken)
 
 
 def test_segmentation_network_turns_backgrounds_into_scene_maps(ind_world, tmp_path, monkeypatch):
@@ -173,7 +163,7 @@ def test_segmentation_network_turns_backgrounds_into_scene_maps(ind_world, tmp_p
     checkpoint = tmp_path / "segmentation.pth"
     checkpoint.write_bytes(b"weights")
     path = _config_file(tmp_path, ind_world, **{"mode: scene": f"mode: scene\n  segmentation: {checkpoint}"})
-    _, data = _load(path)
+    _, data = load_with_data(path)
     assert loaded == [checkpoint]
     assert data.scene_maps.kind == "image" and data.scene_maps.sources["scene1"].name == "00_background.png"
     scene = data.scene_maps["scene1"].tensor
@@ -194,12 +184,12 @@ def test_segmentation_network_turns_backgrounds_into_scene_maps(ind_world, tmp_p
 )
 def test_bad_ind_selections_fail_before_training(ind_world, tmp_path, old, new, message):
     with pytest.raises(ConfigError, match=message):
-        _load(_config_file(tmp_path, ind_world, **{old: new}))
+        load_with_data(_config_file(tmp_path, ind_world, **{old: new}))
 
 
 def test_root_without_ind_recordings_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match=r"data.root.*No inD recordings"):
-        _load(_config_file(tmp_path, tmp_path / "empty"))
+        load_with_data(_config_file(tmp_path, tmp_path / "empty"))
 
 
 def test_shipped_scenes234_to_1_config_runs_on_a_four_scene_world(tmp_path_factory, tmp_path):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 import zarr
+from training_configs import load_with_data, write_config
 
 from peft_motion.cli import main
 from peft_motion.data.l5 import AGENT_DTYPE, FRAME_DTYPE, SCENE_DTYPE, TL_FACE_DTYPE
@@ -98,22 +99,11 @@ def _isolated(monkeypatch):
 
 
 def _config_file(tmp_path, root, **replacements):
-    text = TINY_L5.format(out=tmp_path / "out", root=root)
-    for old, new in replacements.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    path = tmp_path / "l5.yaml"
-    path.write_text(text)
-    return path
-
-
-def _load(path):
-    config = load_experiment_config(path)
-    return config, build_experiment_data(config, model_config(config))
+    return write_config(TINY_L5, tmp_path, root, "l5", **replacements)
 
 
 def test_route_split_and_the_authors_first_frames_subset(l5_root, tmp_path):
-    _, data = _load(_config_file(tmp_path, l5_root))
+    _, data = load_with_data(_config_file(tmp_path, l5_root))
     source = np.concatenate([data.source_train.indices, data.source_val.indices])
     source_scenes = data.source_train.rasters.scene_index[source]
     assert set(source_scenes.tolist()) == {0, 1, 2}  # upper route only
@@ -131,7 +121,7 @@ def test_route_split_and_the_authors_first_frames_subset(l5_root, tmp_path):
 
 def test_ratio_keeps_the_first_frames_of_the_lower_scenes_before_subsampling(l5_root, tmp_path):
     ratio = {"scenes: [0, 6], step: 2}": "scenes: [0, 6], step: 2, ratio: 0.5}"}
-    _, data = _load(_config_file(tmp_path, l5_root, **ratio))
+    _, data = load_with_data(_config_file(tmp_path, l5_root, **ratio))
     # lower scenes 3-5 hold 60 frames; the first 30 of them (scene 3 and half of scene 4), every 2nd
     expected = UPPER_SCENES * SCENE_FRAMES + np.arange(0, 30, 2)
     np.testing.assert_array_equal(data.target_rasters.frame_index[data.target_pool], expected)
@@ -180,7 +170,7 @@ def test_l5_benchmark_with_tiny_vit_writes_the_table(l5_root, tmp_path, capsys):
 )
 def test_bad_l5_configs_fail_before_training(l5_root, tmp_path, old, new, message):
     with pytest.raises(ConfigError, match=message):
-        _load(_config_file(tmp_path, l5_root, **{old: new}))
+        load_with_data(_config_file(tmp_path, l5_root, **{old: new}))
 
 
 def test_l5_data_with_a_heatmap_model_is_refused(l5_root, tmp_path):
