@@ -1,9 +1,12 @@
 """Cost of MoSA against the same base Y-Net in one run: training step vs full fine-tuning, inference vs base.
 
-Measures, on the authors' short-term Y-Net (batch 10 agents of one 256x256 scene by default):
+Measures, on the authors' short-term Y-Net (batch 10 agents of one 256x256 scene by default), in each memory
+layout (NCHW, and channels_last, which ``MotionTrainer`` uses on CPU):
 
 - a MoSA adaptation step (forward + backward + Adam over the adapter parameters, r=1 on all 9 encoder convs)
   against a full fine-tuning step (the same over all parameters);
+- the floor of any encoder adapter: a step that trains only the first conv's bias, so it computes every input
+  gradient MoSA needs (through both frozen decoders and encoder stages 1-4) and no weight gradient at all;
 - MoSA inference merged (``merge_adapter``) and unmerged against the base model's forward.
 
 Each round times every variant once, in a shuffled order, so that load drift hits all of them alike; the report
@@ -11,7 +14,7 @@ gives best-of and median ratios. On CPU the clock is the process's CPU time (wit
 done, nearly independent of other load on a shared machine); on CUDA it is wall time after synchronising.
 
     python bench/bench_adapters.py [--batch 10] [--size 256] [--repeats 5] [--infer-repeats 15] [--device cpu]
-        [--threads N]
+        [--threads N] [--layouts contiguous channels_last]
 """
 
 from __future__ import annotations
@@ -102,33 +105,32 @@ def conv_forms(config: YNetConfig, batch: int, size: int, rank: int, repeats: in
     return interleaved_timings({"folded": folded, "two_convs": two_convs}, repeats, device)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batch", type=int, default=10)
-    parser.add_argument("--size", type=int, default=256)
-    parser.add_argument("--repeats", type=int, default=5, help="rounds of the training-step comparison")
-    parser.add_argument("--infer-repeats", type=int, default=15, help="rounds of the (cheaper) inference comparisons")
-    parser.add_argument("--rank", type=int, default=1)
-    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
-    args = parser.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    device = torch.device(args.device)
-    torch.manual_seed(0)
-    config = YNetConfig.from_preset("sdd_shortterm")
-    base = YNet(config).to(device)
-    batch = make_batch(config, args.batch, args.size, device)
-    inputs = {"scene": batch["scene"], "observed_maps": batch["observed_maps"]}
+LAYOUTS = {"contiguous": torch.contiguous_format, "channels_last": torch.channels_last}
 
+
+def first_conv_bias_only(base: YNet) -> tuple[YNet, list[torch.nn.Parameter]]:
+    """The base with only the first encoder conv's bias trainable: the no-weight-gradient floor of a step."""
+    model = copy.deepcopy(base).requires_grad_(False)
+    bias = model.encoder.stages[0][0].bias
+    bias.requires_grad_(True)
+    return model, [bias]
+
+
+def compare(base: YNet, layout: str, batch: dict, args, device: torch.device) -> None:
+    """Print the step and inference ratios of one memory layout."""
+    base = copy.deepcopy(base).to(memory_format=LAYOUTS[layout])
+    inputs = {"scene": batch["scene"], "observed_maps": batch["observed_maps"]}
     full = copy.deepcopy(base).train()
     full_optimizer = torch.optim.Adam(full.parameters(), lr=5e-5)
     mosa = get_peft_model(copy.deepcopy(base), MoSAConfig(r=args.rank, groups=["encoder"])).train()
     mosa_optimizer = torch.optim.Adam([p for p in mosa.parameters() if p.requires_grad], lr=5e-3)
+    floor, floor_parameters = first_conv_bias_only(base)
+    floor_optimizer = torch.optim.Adam(floor_parameters, lr=5e-3)
     step = interleaved_timings(
         {
             "full": lambda: training_step(full, full_optimizer, batch),
-            "mosa": lambda: training_step(mosa, mosa_optimizer, batch),
+            "mosa": lambda: training_step(mosa.train(), mosa_optimizer, batch),
+            "floor": lambda: training_step(floor.train(), floor_optimizer, batch),
         },
         args.repeats,
         device,
@@ -149,17 +151,44 @@ def main() -> None:
             args.infer_repeats,
             device,
         )
+    print(f"-- layout {layout}")
+    report("MoSA step vs full FT", "mosa", "full", step, 0.70)
+    report("floor step vs full FT", "floor", "full", step, 0.70)
+    report("merged MoSA vs base", "merged", "base", infer, 1.02)
+    report("unmerged MoSA vs base", "unmerged", "base", infer, 1.05)
 
-    trainable = sum(p.numel() for p in mosa.parameters() if p.requires_grad)
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, default=10)
+    parser.add_argument("--size", type=int, default=256)
+    parser.add_argument("--repeats", type=int, default=5, help="rounds of the training-step comparison")
+    parser.add_argument("--infer-repeats", type=int, default=15, help="rounds of the (cheaper) inference comparisons")
+    parser.add_argument("--rank", type=int, default=1)
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument("--layouts", nargs="+", choices=sorted(LAYOUTS), default=list(LAYOUTS))
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    torch.manual_seed(0)
+    config = YNetConfig.from_preset("sdd_shortterm")
+    base = YNet(config).to(device)
+    batch = make_batch(config, args.batch, args.size, device)
+    trainable = sum(
+        p.numel() for p in get_peft_model(copy.deepcopy(base), MoSAConfig(r=args.rank, groups=["encoder"])).parameters()
+        if p.requires_grad
+    )
     print(
         f"device={device} clock={'process CPU time' if device.type == 'cpu' else 'wall'} "
         f"threads={torch.get_num_threads()} batch={args.batch} size={args.size} "
         f"repeats={args.repeats}/{args.infer_repeats} MoSA r={args.rank} on 9 encoder convs ({trainable:,} trainable)"
     )
-    report("MoSA step vs full FT", "mosa", "full", step, 0.70)
-    report("merged MoSA vs base", "merged", "base", infer, 1.02)
-    report("unmerged MoSA vs base", "unmerged", "base", infer, 1.05)
+    for layout in args.layouts:
+        compare(base, layout, batch, args, device)
     forms = conv_forms(config, args.batch, args.size, args.rank, args.infer_repeats, device)
+    print("-- one adapted conv")
     report("conv(W+dW) vs two convs", "folded", "two_convs", forms, 1.0)
 
 

@@ -167,6 +167,7 @@ class ExperimentConfig:
     show_progress: bool = True
     torch_threads: int | None = None
     workers: int = 1
+    channels_last: bool | None = None
 
     @property
     def data_root(self) -> Path:
@@ -289,6 +290,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         "show_progress",
         "torch_threads",
         "workers",
+        "channels_last",
     }
     unknown = sorted(set(raw) - known)
     if unknown:
@@ -311,7 +313,10 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         show_progress=bool(raw.get("show_progress", True)),
         torch_threads=raw.get("torch_threads"),
         workers=int(raw.get("workers", 1)),
+        channels_last=raw.get("channels_last"),
     )
+    if config.channels_last not in (None, True, False):
+        raise _fail(path, "channels_last", f"expected true, false or null (null: on CPU), got {config.channels_last!r}")
     _check_train(config.pretrain, path, "pretrain")
     _check_train(config.adapt, path, "adapt")
     if config.data.dataset not in DATASETS:

@@ -113,6 +113,7 @@ def train(
         lr_schedule=settings.lr_schedule,
         lr_milestones=settings.lr_milestones,
         lr_gamma=settings.lr_gamma,
+        channels_last=config.channels_last,
         callbacks=callbacks if evaluate_each_epoch else [],
     )
     last = get_last_checkpoint(str(output_dir)) if resume and output_dir.is_dir() else None
@@ -142,7 +143,13 @@ def evaluation_trainer(model, config: ExperimentConfig, collator, output_dir: Pa
         evaluate=False,
         show_progress=config.show_progress,
     )
-    return MotionTrainer(model=model, args=args, data_collator=collator, num_samples=config.evaluation.num_samples)
+    return MotionTrainer(
+        model=model,
+        args=args,
+        data_collator=collator,
+        num_samples=config.evaluation.num_samples,
+        channels_last=config.channels_last,
+    )
 
 
 def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, resume: bool = True) -> Path:

@@ -118,6 +118,9 @@ class MotionTrainer(Trainer):
         lr_schedule: one of ``LR_SCHEDULES``.
         lr_milestones: epochs after which ``step`` multiplies the rate by ``lr_gamma``.
         lr_gamma: the step-decay factor.
+        channels_last: run a Y-Net in the channels_last memory layout (``None``: on CPU, where oneDNN convs are ~25%
+            faster per training step in it; same results up to float rounding). Models without a ``memory_format``
+            (the raster planner) are left as they are.
         *args, **kwargs: as ``transformers.Trainer``; the optimizer defaults to Adam (the paper's).
     """
 
@@ -132,6 +135,7 @@ class MotionTrainer(Trainer):
         lr_schedule: str = "constant",
         lr_milestones: tuple[int, ...] = (20,),
         lr_gamma: float = 0.1,
+        channels_last: bool | None = None,
         **kwargs,
     ):
         if lr_schedule not in LR_SCHEDULES:
@@ -139,6 +143,10 @@ class MotionTrainer(Trainer):
         if num_samples < 1 or num_rounds < 1:
             raise ValueError(f"num_samples and num_rounds must be >= 1, got {num_samples} and {num_rounds}")
         super().__init__(*args, **kwargs)
+        if channels_last is None:
+            channels_last = self.args.device.type == "cpu"
+        if channels_last and hasattr(self.model, "memory_format"):
+            self.model.to(memory_format=torch.channels_last)
         if self.optimizer_cls_and_kwargs is None and self.optimizer is None:
             self.optimizer_cls_and_kwargs = (torch.optim.Adam, {"lr": self.args.learning_rate})
         self.num_samples = num_samples

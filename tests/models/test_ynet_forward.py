@@ -202,3 +202,37 @@ def test_predictor_bias_prior_starts_below_the_bce_plateau(kind):
     plateau = 2 * default.config.loss_scale * torch.log(torch.tensor(2.0))
     assert abs(default(*args, future=batch["future"]).loss - plateau) < 0.1 * plateau
     assert primed(*args, future=batch["future"]).loss < 0.1 * plateau
+
+
+@pytest.mark.parametrize("preset", ["sdd_shortterm", "sdd_longterm"])
+def test_channels_last_model_runs_every_conv_in_that_layout_with_the_same_results(kind, preset):
+    model = tiny_model(kind, preset)
+    batch = make_batch(model, batch=3)
+    inputs = (batch["scene"][:1], batch["observed_maps"], batch["future"])
+    reference = model(*inputs)
+    reference.loss.backward()
+    reference_grads = {name: p.grad.clone() for name, p in model.named_parameters()}
+    model.zero_grad()
+
+    model.to(memory_format=torch.channels_last)
+    assert model.memory_format == torch.channels_last
+    layouts = []
+    for module in model.modules():
+        if isinstance(module, torch.nn.Conv2d):
+            module.register_forward_hook(
+                lambda m, args, out: layouts.append(args[0].is_contiguous(memory_format=torch.channels_last))
+            )
+    out = model(*inputs)
+    out.loss.backward()
+    assert layouts and all(layouts)  # no conv got an NCHW input (each would be copied to NHWC first)
+    assert torch.allclose(out.loss, reference.loss, rtol=1e-5)
+    assert torch.allclose(out.goal_logits, reference.goal_logits, atol=1e-4)
+    for name, p in model.named_parameters():
+        assert torch.allclose(p.grad, reference_grads[name], rtol=1e-3, atol=1e-4), name
+    generator = torch.Generator().manual_seed(0)
+    predicted = model.predict(batch["scene"], batch["observed_maps"], batch["observed"], generator=generator)
+    assert predicted.trajectories.shape[:2] == (3, model.config.num_goals)
+
+
+def test_default_layout_is_contiguous(kind):
+    assert tiny_model(kind).memory_format == torch.contiguous_format

@@ -13,7 +13,9 @@ from peft_motion.training.trainer import (
 )
 
 
-def _trainer(config, data, out, model=None, epochs=2, schedule="constant", callbacks=None, **arguments):
+def _trainer(
+    config, data, out, model=None, epochs=2, schedule="constant", callbacks=None, channels_last=None, **arguments
+):
     args = motion_training_arguments(
         str(out), learning_rate=1e-3, num_train_epochs=epochs, batch_size=4, num_samples=5, show_progress=False,
         **arguments,
@@ -21,7 +23,7 @@ def _trainer(config, data, out, model=None, epochs=2, schedule="constant", callb
     return MotionTrainer(
         model=model or new_model(config), args=args, train_dataset=data.target_subset(8, 1),
         eval_dataset=data.target_val, data_collator=data.collator, num_samples=5, lr_schedule=schedule,
-        lr_milestones=(1,), callbacks=callbacks,
+        lr_milestones=(1,), callbacks=callbacks, channels_last=channels_last,
     )
 
 
@@ -140,3 +142,18 @@ def test_peft_wrapped_mosa_model_trains_only_adapters_and_evaluates(tiny_setup, 
     assert (tmp_path / f"checkpoint-{trainer.state.global_step}" / "adapter_model.safetensors").is_file() or any(
         (c / "adapter_model.safetensors").is_file() for c in tmp_path.glob("checkpoint-*")
     )
+
+
+def test_channels_last_is_the_cpu_default_and_trains_to_the_same_weights_as_nchw(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    plain = {"eval_strategy": "no", "load_best_model_at_end": False}
+    default = _trainer(config, data, tmp_path / "default", **plain)
+    nchw = _trainer(config, data, tmp_path / "nchw", channels_last=False, **plain)
+    assert default.model.memory_format == torch.channels_last
+    assert nchw.model.memory_format == torch.contiguous_format
+    default.train()
+    nchw.train()
+    for (name, a), b in zip(default.model.state_dict().items(), nchw.model.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-5, msg=name)
+    saved = type(nchw.model).from_pretrained(tmp_path / "default" / f"checkpoint-{default.state.global_step}")
+    torch.testing.assert_close(saved.state_dict(), {k: v.contiguous() for k, v in default.model.state_dict().items()})
