@@ -177,7 +177,8 @@ def main() -> None:
     base = YNet(config).to(device)
     batch = make_batch(config, args.batch, args.size, device)
     trainable = sum(
-        p.numel() for p in get_peft_model(copy.deepcopy(base), MoSAConfig(r=args.rank, groups=["encoder"])).parameters()
+        p.numel()
+        for p in get_peft_model(copy.deepcopy(base), MoSAConfig(r=args.rank, groups=["encoder"])).parameters()
         if p.requires_grad
     )
     print(

@@ -316,7 +316,9 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         channels_last=raw.get("channels_last"),
     )
     if config.channels_last not in (None, True, False):
-        raise _fail(path, "channels_last", f"expected true, false or null (null: on CPU), got {config.channels_last!r}")
+        raise _fail(
+            path, "channels_last", f"expected true, false or null (null: on CPU), got {config.channels_last!r}"
+        )
     _check_train(config.pretrain, path, "pretrain")
     _check_train(config.adapt, path, "adapt")
     if config.data.dataset not in DATASETS:

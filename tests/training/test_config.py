@@ -54,14 +54,23 @@ def test_missing_config_file_is_a_clear_error(tmp_path):
 @pytest.mark.parametrize(
     "old, new, message",
     [
-        ("full: {learning_rate: 5.0e-5}", "fullish: {learning_rate: 5.0e-5}", r"adapt.methods.fullish.*unknown method"),
+        (
+            "full: {learning_rate: 5.0e-5}",
+            "fullish: {learning_rate: 5.0e-5}",
+            r"adapt.methods.fullish.*unknown method",
+        ),
         ("groups: S+F", "groups: S+Q", r"groups.*unknown groups \['Q'\]"),
         ("full: {learning_rate: 5.0e-5}", "full: {}", "missing learning_rate"),
         ("type: ynet_mod", "type: transformer", "model.type"),
         ("n_target: [5]", "n_target: [5]\n  lr_schedule: cosine", "lr_schedule"),
         ("name: t", "name: t\nbogus: 1", "unknown top-level keys"),
+        ("name: t", "name: t\nchannels_last: maybe", r"channels_last.*true, false or null"),
         ("n_target: [5]", "n_target: [5]\n  selection_window: 0", r"adapt.selection_window.*integer >= 1"),
-        ("full: {learning_rate: 5.0e-5}", "full: {learning_rate: 5.0e-5, selection_window: -2}", r"full.selection_window"),
+        (
+            "full: {learning_rate: 5.0e-5}",
+            "full: {learning_rate: 5.0e-5, selection_window: -2}",
+            r"full.selection_window",
+        ),
         ("root: world}", "root: world, colour: red}", r"'data'.*unknown keys \['colour'\]"),
     ],
 )

@@ -17,13 +17,25 @@ def _trainer(
     config, data, out, model=None, epochs=2, schedule="constant", callbacks=None, channels_last=None, **arguments
 ):
     args = motion_training_arguments(
-        str(out), learning_rate=1e-3, num_train_epochs=epochs, batch_size=4, num_samples=5, show_progress=False,
+        str(out),
+        learning_rate=1e-3,
+        num_train_epochs=epochs,
+        batch_size=4,
+        num_samples=5,
+        show_progress=False,
         **arguments,
     )
     return MotionTrainer(
-        model=model or new_model(config), args=args, train_dataset=data.target_subset(8, 1),
-        eval_dataset=data.target_val, data_collator=data.collator, num_samples=5, lr_schedule=schedule,
-        lr_milestones=(1,), callbacks=callbacks, channels_last=channels_last,
+        model=model or new_model(config),
+        args=args,
+        train_dataset=data.target_subset(8, 1),
+        eval_dataset=data.target_val,
+        data_collator=data.collator,
+        num_samples=5,
+        lr_schedule=schedule,
+        lr_milestones=(1,),
+        callbacks=callbacks,
+        channels_last=channels_last,
     )
 
 
@@ -57,8 +69,15 @@ def test_paper_schedules_per_epoch(tiny_setup, tmp_path, schedule, expected):
 def test_one_cycle_schedule_warms_up_then_anneals(tiny_setup, tmp_path):
     config, data = tiny_setup
     trainer = _trainer(
-        config, data, tmp_path, epochs=4, schedule="one_cycle", eval_strategy="no", load_best_model_at_end=False,
-        logging_strategy="steps", logging_steps=1,
+        config,
+        data,
+        tmp_path,
+        epochs=4,
+        schedule="one_cycle",
+        eval_strategy="no",
+        load_best_model_at_end=False,
+        logging_strategy="steps",
+        logging_steps=1,
     )
     trainer.train()
     rates = _learning_rates(trainer)
@@ -105,7 +124,7 @@ def test_smoothed_selection_keeps_the_checkpoint_with_the_best_smoothed_ade(tiny
 def test_evaluation_sampling_is_seeded_and_repeatable(tiny_setup, tmp_path):
     config, data = tiny_setup
     trainer = _trainer(config, data, tmp_path)
-    assert trainer.evaluate() ["eval_min_fde_5"] == trainer.evaluate()["eval_min_fde_5"]
+    assert trainer.evaluate()["eval_min_fde_5"] == trainer.evaluate()["eval_min_fde_5"]
 
 
 class _Interrupt(TrainerCallback):

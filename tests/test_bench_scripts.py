@@ -1,0 +1,63 @@
+"""The bench/ scripts run end to end at their smallest sizes and print every row they promise."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+RATIO = re.compile(r"ratio best (\d+\.\d+)\s+median (\d+\.\d+)")
+
+
+def run_bench(script: str, *args: str) -> str:
+    result = subprocess.run(
+        [sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=600, check=False
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    return result.stdout
+
+
+def test_bench_adapters_reports_step_floor_and_inference_ratios_in_both_layouts():
+    out = run_bench(
+        "bench_adapters.py", "--size", "32", "--batch", "2", "--repeats", "1", "--infer-repeats", "1", "--threads", "1"
+    )
+    for layout in ("contiguous", "channels_last"):
+        section = out.split(f"-- layout {layout}\n")[1].split("--")[0]
+        for label in ("MoSA step vs full FT", "floor step vs full FT", "merged MoSA vs base", "unmerged MoSA vs base"):
+            line = next(row for row in section.splitlines() if row.startswith(label))
+            best, median = (float(v) for v in RATIO.search(line).groups())
+            assert 0 < best and 0 < median
+    assert "(8,190 trainable)" in out  # r=1 on the nine encoder convs, the issue's count
+
+
+def test_bench_ynet_times_both_modes_in_both_layouts():
+    out = run_bench(
+        "bench_ynet.py", "--sizes", "32x32", "--batch", "1", "--repeats", "1", "--models", "ynet", "--threads", "1"
+    )
+    rows = [row.split() for row in out.splitlines() if row.startswith("ynet ")]
+    assert [(row[2], row[3]) for row in rows] == [
+        ("forward", "contiguous"),
+        ("forward", "channels_last"),
+        ("forward+backward", "contiguous"),
+        ("forward+backward", "channels_last"),
+    ]
+    assert all(float(row[4]) > 0 for row in rows) and {row[-1] for row in rows[::2]} == {"1.00"}
+
+
+@pytest.fixture(scope="module")
+def generated_sdd(tmp_path_factory):
+    from peft_motion.data.synthetic import write_world
+
+    return write_world(tmp_path_factory.mktemp("world"), seed=0)["sdd"]
+
+
+def test_bench_data_reads_a_generated_sdd_tree_cold_and_cached(generated_sdd):
+    out = run_bench("bench_data.py", "--root", str(generated_sdd), "--repeats", "1", "--batches", "2")
+    for horizon in ("short term 8+12", "long term 5+30"):
+        assert re.search(
+            rf"^{re.escape(horizon)}: \d+ windows \| cold .* cached/cold speed-up x\d", out, re.MULTILINE
+        ), out
+    assert re.search(r"^whole-scene batches of 8 .*samples/s", out, re.MULTILINE), out
