@@ -110,7 +110,7 @@ LAYOUTS = {"contiguous": torch.contiguous_format, "channels_last": torch.channel
 
 def first_conv_bias_only(base: YNet) -> tuple[YNet, list[torch.nn.Parameter]]:
     """The base with only the first encoder conv's bias trainable: the no-weight-gradient floor of a step."""
-    model = copy.deepcopy(base).requires_grad_(False)
+    model = copy.deepcopy(base).requires_grad_(False).train()
     bias = model.encoder.stages[0][0].bias
     bias.requires_grad_(True)
     return model, [bias]
@@ -129,8 +129,8 @@ def compare(base: YNet, layout: str, batch: dict, args, device: torch.device) ->
     step = interleaved_timings(
         {
             "full": lambda: training_step(full, full_optimizer, batch),
-            "mosa": lambda: training_step(mosa.train(), mosa_optimizer, batch),
-            "floor": lambda: training_step(floor.train(), floor_optimizer, batch),
+            "mosa": lambda: training_step(mosa, mosa_optimizer, batch),
+            "floor": lambda: training_step(floor, floor_optimizer, batch),
         },
         args.repeats,
         device,
@@ -151,7 +151,8 @@ def compare(base: YNet, layout: str, batch: dict, args, device: torch.device) ->
             args.infer_repeats,
             device,
         )
-    print(f"-- layout {layout}")
+    trainable = sum(p.numel() for p in mosa.parameters() if p.requires_grad)
+    print(f"-- layout {layout}: MoSA r={args.rank} on 9 encoder convs ({trainable:,} trainable)")
     report("MoSA step vs full FT", "mosa", "full", step, 0.70)
     report("floor step vs full FT", "floor", "full", step, 0.70)
     report("merged MoSA vs base", "merged", "base", infer, 1.02)
@@ -176,15 +177,10 @@ def main() -> None:
     config = YNetConfig.from_preset("sdd_shortterm")
     base = YNet(config).to(device)
     batch = make_batch(config, args.batch, args.size, device)
-    trainable = sum(
-        p.numel()
-        for p in get_peft_model(copy.deepcopy(base), MoSAConfig(r=args.rank, groups=["encoder"])).parameters()
-        if p.requires_grad
-    )
     print(
         f"device={device} clock={'process CPU time' if device.type == 'cpu' else 'wall'} "
         f"threads={torch.get_num_threads()} batch={args.batch} size={args.size} "
-        f"repeats={args.repeats}/{args.infer_repeats} MoSA r={args.rank} on 9 encoder convs ({trainable:,} trainable)"
+        f"repeats={args.repeats}/{args.infer_repeats}"
     )
     for layout in args.layouts:
         compare(base, layout, batch, args, device)

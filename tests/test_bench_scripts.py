@@ -25,7 +25,7 @@ def test_bench_adapters_reports_step_floor_and_inference_ratios_in_both_layouts(
         "bench_adapters.py", "--size", "32", "--batch", "2", "--repeats", "1", "--infer-repeats", "1", "--threads", "1"
     )
     for layout in ("contiguous", "channels_last"):
-        section = out.split(f"-- layout {layout}\n")[1].split("--")[0]
+        section = out.split(f"-- layout {layout}:")[1].split("--")[0]
         for label in ("MoSA step vs full FT", "floor step vs full FT", "merged MoSA vs base", "unmerged MoSA vs base"):
             line = next(row for row in section.splitlines() if row.startswith(label))
             best, median = (float(v) for v in RATIO.search(line).groups())
