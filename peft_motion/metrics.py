@@ -139,7 +139,9 @@ def topk_displacement_errors(trajectories, goals, future, pixel_scale=None) -> d
     num_samples = pred_t.shape[1]
     goals_t, _ = _to_tensor(goals, "goals")
     if goals_t.shape[:2] != pred_t.shape[:2]:
-        raise ValueError(f"goals {tuple(goals_t.shape)} must be (B, K, 2) with B, K of trajectories {tuple(pred_t.shape)}")
+        raise ValueError(
+            f"goals {tuple(goals_t.shape)} must be (B, K, 2) with B, K of trajectories {tuple(pred_t.shape)}"
+        )
     joint_ade, joint_fde = min_joint_ade_fde_k(trajectories, future, pixel_scale)
     return {
         f"min_ade_{num_samples}": min_ade_k(trajectories, future, pixel_scale),

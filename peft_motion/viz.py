@@ -66,7 +66,11 @@ def plot_before_after(samples: Sequence[dict], titles: tuple[str, str] = ("pretr
         for column, key in enumerate(("before", "after")):
             label = f" — {sample['label']}" if sample.get("label") else ""
             plot_forecast(
-                axes[row, column], sample["scene"], sample["observed"], sample["future"], sample[key],
+                axes[row, column],
+                sample["scene"],
+                sample["observed"],
+                sample["future"],
+                sample[key],
                 title=f"{titles[column]}{label}",
             )
     axes[0, 0].legend(loc="lower left", fontsize=6)

@@ -100,7 +100,7 @@ class ViTPlanner(PreTrainedModel):
                 f"ViTPlanner: image must be (B, {', '.join(map(str, expected))}), got {tuple(image.shape)}"
             )
         batch, steps = image.shape[0], cfg.future_num_frames
-        predicted = self.model(image).view(batch, steps, 3)
+        predicted = self.model(image).view(batch, steps, 3).float()  # float32 loss under a bf16 autocast
         loss = None
         targets = (target_positions, target_yaws, target_availabilities)
         if any(t is not None for t in targets):

@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 
 from peft_motion.adaptation import METHODS as ADAPTATION_METHODS
+from peft_motion.precision import PRECISIONS
 from peft_motion.training.trainer import LR_SCHEDULES
 from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 
@@ -168,6 +169,7 @@ class ExperimentConfig:
     torch_threads: int | None = None
     workers: int = 1
     channels_last: bool | None = None
+    precision: str = "fp32"
 
     @property
     def data_root(self) -> Path:
@@ -291,6 +293,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         "torch_threads",
         "workers",
         "channels_last",
+        "precision",
     }
     unknown = sorted(set(raw) - known)
     if unknown:
@@ -314,7 +317,14 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         torch_threads=raw.get("torch_threads"),
         workers=int(raw.get("workers", 1)),
         channels_last=raw.get("channels_last"),
+        precision=raw.get("precision", "fp32"),
     )
+    if config.precision not in PRECISIONS:
+        raise _fail(
+            path,
+            "precision",
+            f"expected one of {list(PRECISIONS)} (auto: bf16 where the CPU has it), got {config.precision!r}",
+        )
     if config.channels_last not in (None, True, False):
         raise _fail(
             path, "channels_last", f"expected true, false or null (null: on CPU), got {config.channels_last!r}"

@@ -114,6 +114,7 @@ def train(
         lr_milestones=settings.lr_milestones,
         lr_gamma=settings.lr_gamma,
         channels_last=config.channels_last,
+        precision=config.precision,
         callbacks=callbacks if evaluate_each_epoch else [],
     )
     last = get_last_checkpoint(str(output_dir)) if resume and output_dir.is_dir() else None
@@ -149,6 +150,7 @@ def evaluation_trainer(model, config: ExperimentConfig, collator, output_dir: Pa
         data_collator=collator,
         num_samples=config.evaluation.num_samples,
         channels_last=config.channels_last,
+        precision=config.precision,
     )
 
 

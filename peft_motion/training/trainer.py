@@ -15,6 +15,7 @@ import torch
 from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, TrainerCallback, TrainingArguments
 
 from peft_motion.metrics import topk_displacement_errors
+from peft_motion.precision import autocast, resolve_precision
 
 
 __all__ = ["LR_SCHEDULES", "MotionTrainer", "early_stopping", "motion_training_arguments"]
@@ -121,6 +122,9 @@ class MotionTrainer(Trainer):
         channels_last: run a Y-Net in the channels_last memory layout (``None``: on CPU, where oneDNN convs are ~25%
             faster per training step in it; same results up to float rounding). Models without a ``memory_format``
             (the raster planner) are left as they are.
+        precision: ``fp32``, ``bf16`` (the forward passes of training, evaluation and ``predict`` under a bfloat16
+            autocast; loss, sampling and k-means stay float32) or ``auto`` (``bf16`` where the device computes it
+            natively, e.g. a CPU with AMX). ``self.precision`` holds the resolved value.
         *args, **kwargs: as ``transformers.Trainer``; the optimizer defaults to Adam (the paper's).
     """
 
@@ -136,6 +140,7 @@ class MotionTrainer(Trainer):
         lr_milestones: tuple[int, ...] = (20,),
         lr_gamma: float = 0.1,
         channels_last: bool | None = None,
+        precision: str = "fp32",
         **kwargs,
     ):
         if lr_schedule not in LR_SCHEDULES:
@@ -143,6 +148,7 @@ class MotionTrainer(Trainer):
         if num_samples < 1 or num_rounds < 1:
             raise ValueError(f"num_samples and num_rounds must be >= 1, got {num_samples} and {num_rounds}")
         super().__init__(*args, **kwargs)
+        self.precision = resolve_precision(precision, self.args.device.type)
         if channels_last is None:
             channels_last = self.args.device.type == "cpu"
         if channels_last and hasattr(self.model, "memory_format"):
@@ -163,10 +169,11 @@ class MotionTrainer(Trainer):
             self.remove_callback(PrinterCallback)
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
-        if _is_planner_batch(inputs):
-            outputs = model(**{key: inputs[key] for key in _PLANNER_INPUTS})
-        else:
-            outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
+        with autocast(self.precision, self.args.device.type):
+            if _is_planner_batch(inputs):
+                outputs = model(**{key: inputs[key] for key in _PLANNER_INPUTS})
+            else:
+                outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
         return (outputs.loss, outputs) if return_outputs else outputs.loss
 
     def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
@@ -189,6 +196,7 @@ class MotionTrainer(Trainer):
             observed=inputs["observed"],
             num_goals=self.num_samples,
             generator=generator,
+            precision=self.precision,
         )
         errors = topk_displacement_errors(
             prediction.trajectories, prediction.goals, inputs["future"], pixel_scale=inputs["pixel_scale"]
@@ -202,7 +210,8 @@ class MotionTrainer(Trainer):
             raise ValueError(
                 f"a raster planner predicts one trajectory: num_samples must be 1, got {self.num_samples}"
             )
-        positions = self.accelerator.unwrap_model(model)(image=inputs["image"]).positions
+        with autocast(self.precision, self.args.device.type):
+            positions = self.accelerator.unwrap_model(model)(image=inputs["image"]).positions
         ade, fde = open_loop_errors(positions, inputs["target_positions"], inputs["target_availabilities"])
         return torch.stack([ade, fde, ade, fde], dim=-1)  # with one prediction the joint best-of-1 is the same
 

@@ -18,12 +18,21 @@ def main(config_path: str, out_path: str) -> None:
     data = build_experiment_data(config, model_config(config))
     set_seed(0)
     args = motion_training_arguments(
-        str(config.output_dir), learning_rate=1e-3, num_train_epochs=2, batch_size=2, num_samples=5,
-        show_progress=False, ddp_backend="gloo",
+        str(config.output_dir),
+        learning_rate=1e-3,
+        num_train_epochs=2,
+        batch_size=2,
+        num_samples=5,
+        show_progress=False,
+        ddp_backend="gloo",
     )
     trainer = MotionTrainer(
-        model=new_model(config), args=args, train_dataset=data.target_subset(8, 1), eval_dataset=data.target_val,
-        data_collator=data.collator, num_samples=5,
+        model=new_model(config),
+        args=args,
+        train_dataset=data.target_subset(8, 1),
+        eval_dataset=data.target_val,
+        data_collator=data.collator,
+        num_samples=5,
     )
     trainer.train()
     prediction = trainer.predict(data.target_test)

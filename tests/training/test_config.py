@@ -65,6 +65,7 @@ def test_missing_config_file_is_a_clear_error(tmp_path):
         ("n_target: [5]", "n_target: [5]\n  lr_schedule: cosine", "lr_schedule"),
         ("name: t", "name: t\nbogus: 1", "unknown top-level keys"),
         ("name: t", "name: t\nchannels_last: maybe", r"channels_last.*true, false or null"),
+        ("name: t", "name: t\nprecision: fp16", r"'precision'.*fp32.*bf16.*auto"),
         ("n_target: [5]", "n_target: [5]\n  selection_window: 0", r"adapt.selection_window.*integer >= 1"),
         (
             "full: {learning_rate: 5.0e-5}",

@@ -72,8 +72,9 @@ def test_checkpoint_that_does_not_fit_the_model_fails_before_training(tiny_exper
     from peft_motion.models.ynet import YNet, YNetConfig
 
     YNet(YNetConfig.from_preset("sdd_shortterm", encoder_channels=[8, 8, 8, 8, 8])).save_pretrained(tmp_path / "other")
-    code = main(["adapt", str(tiny_experiment), "--method", "full", "--n-target", "4", "--checkpoint",
-                 str(tmp_path / "other")])
+    code = main(
+        ["adapt", str(tiny_experiment), "--method", "full", "--n-target", "4", "--checkpoint", str(tmp_path / "other")]
+    )
     assert code == 2
     assert "does not fit the experiment's model" in capsys.readouterr().err
     assert not (tiny_experiment.parent / "out" / "adapt").exists()

@@ -8,8 +8,13 @@ from peft_motion.training.results import GENERALIZATION, ResultsLog, run_id, sum
 
 
 def _record(method, n, seed, fde, trainable=7):
-    return {"method": method, "n_target": n, "seed": seed, "metrics": {"min_fde_20": fde, "min_ade_20": fde / 2},
-            "trainable": trainable}
+    return {
+        "method": method,
+        "n_target": n,
+        "seed": seed,
+        "metrics": {"min_fde_20": fde, "min_ade_20": fde / 2},
+        "trainable": trainable,
+    }
 
 
 def test_log_appends_one_line_per_run_and_loads_by_run_id(tmp_path):
@@ -39,8 +44,12 @@ def test_summary_is_mean_and_population_std_over_seeds():
 
 def test_tables_have_generalization_row_params_and_every_n(tmp_path):
     records = [_record(GENERALIZATION, 0, 1, 9.0, 0), _record(GENERALIZATION, 0, 2, 11.0, 0)]
-    records += [_record(m, n, s, 4.0 + s, 100 if m == "full" else 3) for m in ("full", "mosa") for n in (10, 20)
-                for s in (1, 2)]
+    records += [
+        _record(m, n, s, 4.0 + s, 100 if m == "full" else 3)
+        for m in ("full", "mosa")
+        for n in (10, 20)
+        for s in (1, 2)
+    ]
     md_path, csv_path, markdown = write_tables(records, tmp_path)
     assert md_path.read_text() == markdown
     assert "| generalization error (no adaptation) | 0 | 10.00 ± 1.00 | 10.00 ± 1.00 |" in markdown

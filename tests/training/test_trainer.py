@@ -14,7 +14,16 @@ from peft_motion.training.trainer import (
 
 
 def _trainer(
-    config, data, out, model=None, epochs=2, schedule="constant", callbacks=None, channels_last=None, **arguments
+    config,
+    data,
+    out,
+    model=None,
+    epochs=2,
+    schedule="constant",
+    callbacks=None,
+    channels_last=None,
+    precision="fp32",
+    **arguments,
 ):
     args = motion_training_arguments(
         str(out),
@@ -36,6 +45,7 @@ def _trainer(
         lr_milestones=(1,),
         callbacks=callbacks,
         channels_last=channels_last,
+        precision=precision,
     )
 
 
@@ -176,3 +186,19 @@ def test_channels_last_is_the_cpu_default_and_trains_to_the_same_weights_as_nchw
         torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-5, msg=name)
     saved = type(nchw.model).from_pretrained(tmp_path / "default" / f"checkpoint-{default.state.global_step}")
     torch.testing.assert_close(saved.state_dict(), {k: v.contiguous() for k, v in default.model.state_dict().items()})
+
+
+def test_bf16_training_and_evaluation_stay_close_to_fp32(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    plain = {"eval_strategy": "no", "load_best_model_at_end": False}
+    runs = {}
+    for precision in ("fp32", "bf16"):
+        trainer = _trainer(config, data, tmp_path / precision, epochs=1, precision=precision, **plain)
+        assert trainer.precision == precision
+        trainer.train()
+        runs[precision] = (trainer.state.log_history[0]["loss"], trainer.evaluate(data.target_val))
+    (loss32, eval32), (loss16, eval16) = runs["fp32"], runs["bf16"]
+    assert loss16 == pytest.approx(loss32, rel=2e-2)
+    assert eval16["eval_min_ade_5"] == pytest.approx(eval32["eval_min_ade_5"], rel=0.1)
+    with pytest.raises(ValueError, match="precision"):
+        _trainer(config, data, tmp_path / "bad", precision="half", **plain)

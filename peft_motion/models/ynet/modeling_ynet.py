@@ -18,6 +18,7 @@ from transformers import initialization as init
 from transformers.utils import ModelOutput
 
 from .configuration_ynet import YNetConfig, YNetModConfig
+from ...precision import autocast
 from .heatmaps import crop_heatmaps, distance_template, gaussian_template
 from .sampling import sample_waypoints, softargmax
 
@@ -288,15 +289,18 @@ class YNetPreTrainedModel(PreTrainedModel):
 
     def forward(self, scene: Tensor, observed_maps: Tensor, future: Tensor | None = None) -> YNetOutput:
         """Goal logits; with ``future (B, pred_len, 2)`` also the teacher-forced trajectory logits and the loss
-        (BCE-with-logits of both decoders against the Gaussian targets, times ``loss_scale``)."""
+        (BCE-with-logits of both decoders against the Gaussian targets, times ``loss_scale``).
+
+        Under a bf16 autocast the convolutions run in bfloat16; the targets and the loss are computed in float32."""
         self._check_maps(scene, observed_maps)
         features = self.encode(scene, observed_maps)
         goal_logits = self.goal_decoder(features)
         if future is None:
             return YNetOutput(goal_logits=goal_logits)
         self._check_coordinates("future", future, observed_maps.shape[0], self.config.pred_len)
-        targets = self.gaussian_maps(future, goal_logits)
         traj_logits = self.decode_trajectories(features, future[:, self.config.waypoints])
+        goal_logits, traj_logits = goal_logits.float(), traj_logits.float()
+        targets = self.gaussian_maps(future, goal_logits)
         loss = (
             F.binary_cross_entropy_with_logits(goal_logits, targets)
             + F.binary_cross_entropy_with_logits(traj_logits, targets)
@@ -311,9 +315,12 @@ class YNetPreTrainedModel(PreTrainedModel):
         observed: Tensor | None = None,
         num_goals: int | None = None,
         generator: torch.Generator | None = None,
+        precision: str | None = None,
     ) -> YNetPrediction:
         """Sample ``num_goals`` (default ``config.num_goals``) goals and decode one trajectory per waypoint sample.
 
+        ``precision`` ``"bf16"`` (or ``"auto"``, see :mod:`peft_motion.precision`) runs the encoder and decoders
+        under a bfloat16 autocast; the goal probabilities, sampling, k-means and softargmax stay float32.
         ``observed (B, obs_len, 2)`` is needed only with ``config.use_cws`` (it uses the last observed position).
         K is ``num_goals`` with one waypoint, ``num_goals * config.num_trajectories`` with more (the authors' rule).
         """
@@ -326,15 +333,19 @@ class YNetPreTrainedModel(PreTrainedModel):
             last_observed = observed[:, -1]
         if cfg.use_cws and cfg.num_waypoints > 1 and last_observed is None:
             raise ValueError(f"{type(self).__name__}.predict: config.use_cws needs `observed` (B, obs_len, 2)")
-        features = self.encode(scene, observed_maps)
-        goal_logits = self.goal_decoder(features)
+        device_type = scene.device.type
+        with autocast(precision, device_type):
+            features = self.encode(scene, observed_maps)
+            goal_logits = self.goal_decoder(features).float()
         waypoints = sample_waypoints(
             goal_logits[:, cfg.waypoints], cfg, num_goals or cfg.num_goals, last_observed, generator
         )  # (B, K, n_wp, 2)
-        trajectories = torch.stack(
-            [softargmax(self.decode_trajectories(features, waypoints[:, k])) for k in range(waypoints.shape[1])],
-            dim=1,
-        )
+        decoded = []
+        for k in range(waypoints.shape[1]):
+            with autocast(precision, device_type):
+                logits = self.decode_trajectories(features, waypoints[:, k])
+            decoded.append(softargmax(logits.float()))
+        trajectories = torch.stack(decoded, dim=1)
         return YNetPrediction(
             trajectories=trajectories, goals=waypoints[:, :, -1], waypoints=waypoints, goal_logits=goal_logits
         )

@@ -1,0 +1,59 @@
+"""bf16 autocast: convolutions in bfloat16, loss / sampling in float32, results close to float32."""
+
+import pytest
+import torch
+
+from peft_motion.precision import autocast, check_precision, native_bf16, resolve_precision
+from ynet_testing import make_batch, tiny_model
+
+
+@pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
+def test_bf16_loss_is_float32_and_close_to_fp32(kind):
+    model = tiny_model(kind).train()
+    batch = make_batch(model)
+    inputs = {key: batch[key] for key in ("scene", "observed_maps", "future")}
+    reference = model(**inputs)
+    with autocast("bf16"):
+        mixed = model(**inputs)
+    assert mixed.loss.dtype == torch.float32 and mixed.goal_logits.dtype == torch.float32
+    assert mixed.loss.item() == pytest.approx(reference.loss.item(), rel=2e-2)
+    assert not torch.equal(mixed.goal_logits, reference.goal_logits)  # the convs did run in bfloat16
+    mixed.loss.backward()
+    grads = [p.grad for p in model.parameters()]
+    assert all(g is not None and g.dtype == torch.float32 and torch.isfinite(g).all() for g in grads)
+
+
+def test_bf16_convolutions_run_in_bfloat16():
+    model = tiny_model("ynet")
+    batch = make_batch(model)
+    seen = []
+    model.encoder.stages[0][0].register_forward_hook(lambda module, args, out: seen.append(out.dtype))
+    with autocast("bf16"):
+        model(batch["scene"], batch["observed_maps"])
+    model(batch["scene"], batch["observed_maps"])
+    assert seen == [torch.bfloat16, torch.float32]
+
+
+@pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
+def test_predict_in_bf16_returns_float32_forecasts_near_fp32(kind):
+    model = tiny_model(kind)
+    batch = make_batch(model, height=64, width=64)
+    args = (batch["scene"], batch["observed_maps"])
+
+    def run(precision):
+        generator = torch.Generator().manual_seed(3)
+        return model.predict(*args, observed=batch["observed"], num_goals=4, generator=generator, precision=precision)
+
+    reference, mixed = run(None), run("bf16")
+    assert mixed.trajectories.dtype == torch.float32 and mixed.goal_logits.dtype == torch.float32
+    assert mixed.trajectories.shape == reference.trajectories.shape
+    assert torch.allclose(mixed.goal_logits, reference.goal_logits, atol=0.1, rtol=0.05)
+
+
+def test_precision_values_are_checked_and_auto_resolves():
+    assert check_precision("bf16") == "bf16"
+    with pytest.raises(ValueError, match="precision: expected one of"):
+        check_precision("fp16")
+    assert resolve_precision("auto") == ("bf16" if native_bf16("cpu") else "fp32")
+    assert resolve_precision("fp32") == "fp32"
+    assert isinstance(autocast("fp32"), type(autocast(None)))
