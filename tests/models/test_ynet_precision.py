@@ -2,9 +2,9 @@
 
 import pytest
 import torch
+from ynet_testing import make_batch, tiny_model
 
 from peft_motion.precision import autocast, check_precision, native_bf16, resolve_precision
-from ynet_testing import make_batch, tiny_model
 
 
 @pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])

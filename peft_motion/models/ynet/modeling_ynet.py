@@ -17,8 +17,8 @@ from transformers import PreTrainedModel
 from transformers import initialization as init
 from transformers.utils import ModelOutput
 
-from .configuration_ynet import YNetConfig, YNetModConfig
 from ...precision import autocast
+from .configuration_ynet import YNetConfig, YNetModConfig
 from .heatmaps import crop_heatmaps, distance_template, gaussian_template
 from .sampling import sample_waypoints, softargmax
 
