@@ -41,6 +41,8 @@ model:
     encoder_channels: [16, 16, 32, 32, 32]
     decoder_channels: [32, 32, 32, 16, 16]
 pretrain:
+  # transformers' default clipping, kept so that the tables measured with it stand (the authors do not clip)
+  max_grad_norm: 1.0
   epochs: 6
   max_train_windows: 400
   # CPU-sized: the paper pretrains at 5e-5 for 100 epochs of x8-augmented data (~1e5 steps); in the 240
@@ -50,6 +52,8 @@ pretrain:
   batch_size: 10
   augment: false
 adapt:
+  # transformers' default clipping, kept so that the tables measured with it stand (the authors do not clip)
+  max_grad_norm: 1.0
   epochs: 8
   early_stop: 30
   batch_size: 10

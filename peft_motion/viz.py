@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 
-__all__ = ["plot_before_after", "plot_forecast", "save_figure"]
+__all__ = ["plot_before_after", "plot_forecast", "plot_learning_curve", "save_figure"]
 
 
 def _numpy(value) -> np.ndarray:
@@ -74,6 +74,25 @@ def plot_before_after(samples: Sequence[dict], titles: tuple[str, str] = ("pretr
                 title=f"{titles[column]}{label}",
             )
     axes[0, 0].legend(loc="lower left", fontsize=6)
+    figure.tight_layout()
+    return figure
+
+
+def plot_learning_curve(points: Sequence[dict], prefix: str = "eval_min_"):
+    """Validation ADE and FDE (``<prefix>ade_K`` / ``<prefix>fde_K`` of each point) against the optimiser step."""
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(6, 3.5), dpi=100)
+    ax = figure.add_subplot()
+    steps = [point["step"] for point in points]
+    names = sorted({key for point in points for key in point if key.startswith(prefix) and "joint" not in key})
+    for name in names:
+        ax.plot(steps, [point.get(name, np.nan) for point in points], marker="o", label=name.removeprefix("eval_"))
+    ax.set_xlabel("optimiser step")
+    ax.set_ylabel("validation error (original px)")
+    ax.grid(alpha=0.3)
+    if names:
+        ax.legend(fontsize=8)
     figure.tight_layout()
     return figure
 

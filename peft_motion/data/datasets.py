@@ -35,6 +35,8 @@ class TrajectoryDataset(Dataset):
         obs_len: observed positions; default `windows.obs_len`.
         crop_size: side of a square crop around the last observed position (model pixels, a multiple of
             32); `None` (default) gives the whole scene.
+        crop_ahead: centre the crop this many steps ahead of the last observed position along the observed
+            velocity (the mean of the last two steps), so that more of the future lies inside (0: on it).
         augment: ×8 the samples with the rotations by 0/90/180/270° and their left-right flips.
 
     Items are dicts with `scene` (C, H, W), `observed` (obs_len, 2), `future` (pred_len, 2),
@@ -48,6 +50,7 @@ class TrajectoryDataset(Dataset):
         indices: Sequence[int] | np.ndarray | None = None,
         obs_len: int | None = None,
         crop_size: int | None = None,
+        crop_ahead: int = 0,
         augment: bool = False,
     ):
         self.windows = windows
@@ -64,6 +67,11 @@ class TrajectoryDataset(Dataset):
         if missing:
             raise KeyError(f"No scene map for scene(s) {missing}.")
         self.crop_size = crop_size
+        if crop_ahead < 0 or (crop_ahead and self.obs_len < 3):
+            raise ValueError(
+                f"crop_ahead must be >= 0 and needs obs_len >= 3, got {crop_ahead} (obs_len {self.obs_len})."
+            )
+        self.crop_ahead = crop_ahead
         self.num_transforms = NUM_TRANSFORMS if augment else 1
 
     def __len__(self) -> int:
@@ -93,6 +101,14 @@ class TrajectoryDataset(Dataset):
         """A collator with the authors' distance template for this dataset's resize factor."""
         return TrajectoryCollator(default_template_size(self.resize_factor))
 
+    def crop_center(self, xy: Tensor) -> Tensor:
+        """Centre of the crop for a window's positions `xy` (T, 2): `crop_ahead` velocity steps past the last observed."""
+        last = xy[self.obs_len - 1]
+        if not self.crop_ahead:
+            return last
+        velocity = (last - xy[self.obs_len - 3]) / 2
+        return last + self.crop_ahead * velocity
+
     def __getitem__(self, index: int) -> dict:
         window_id, transform = self._locate(index)
         scene_map = self.scene_maps[str(self.windows.scene_id[window_id])]
@@ -100,7 +116,7 @@ class TrajectoryDataset(Dataset):
         xy = torch.from_numpy(self.windows.xy[window_id].astype(np.float32) * np.float32(factor))
         scene = scene_map.tensor
         if self.crop_size is not None:
-            scene, origin = crop(scene, xy[self.obs_len - 1].numpy(), self.crop_size)
+            scene, origin = crop(scene, self.crop_center(xy).numpy(), self.crop_size)
             xy = xy - torch.from_numpy(origin)
         if transform:
             scene, xy = rotate_flip(scene, xy, transform)

@@ -39,8 +39,19 @@ def add_training_commands(subparsers) -> None:
     evaluate = subparsers.add_parser("evaluate", help="Top-K ADE/FDE of a saved model or adapter.")
     _add_config(evaluate)
     evaluate.add_argument("--checkpoint", type=Path, required=True, help="a saved model or adapter folder")
-    evaluate.add_argument("--split", choices=("target_test", "target_val", "source_test"), default="target_test")
+    evaluate.add_argument(
+        "--split", choices=("target_test", "target_val", "source_test", "source_val"), default="target_test"
+    )
     evaluate.add_argument("--seed", type=int, default=1)
+    evaluate.add_argument(
+        "--ttst",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="Y-Net's test-time sampling trick on or off (default: the checkpoint's config)",
+    )
+    evaluate.add_argument(
+        "--out", type=Path, default=None, help="results JSON (default: evaluate/<checkpoint path>/<split>[_ttst].json)"
+    )
     evaluate.set_defaults(handler=_evaluate)
 
     benchmark = subparsers.add_parser("benchmark", help="Methods x N_target x seeds -> results.jsonl and tables.")
@@ -140,21 +151,49 @@ def _adapt(args) -> int:
 
 @_reporting_config_errors
 def _evaluate(args) -> int:
-    from peft_motion.training.experiment import evaluate, evaluation_trainer, load_model
+    from peft_motion.data.cache import save_json
+    from peft_motion.training.config import ConfigError
+    from peft_motion.training.experiment import evaluate, evaluation_trainer, load_model, with_ttst
 
     config = _load(args)
     model = load_model(config, args.checkpoint)
+    if args.ttst is not None:
+        with_ttst(model, args.ttst)
     data = _data(config)
     dataset = getattr(data, args.split)
-    out_dir = config.output_dir / "evaluate" / args.checkpoint.name
-    trainer = evaluation_trainer(model, config, data.collator, out_dir, seed=args.seed)
+    if dataset is None:
+        raise ConfigError(f"{args.config}: --split {args.split}: this experiment has no such set (no data.target?)")
+    out = args.out or _evaluation_path(config, args.checkpoint, args.split, model)
+    trainer = evaluation_trainer(model, config, data.collator, out.parent / f".work_{out.stem}", seed=args.seed)
     metrics = evaluate(trainer, dataset, config.evaluation.num_rounds)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    results = out_dir / f"{args.split}.json"
-    results.write_text(json.dumps({"checkpoint": str(args.checkpoint), "split": args.split, **metrics}, indent=2))
-    print(json.dumps(metrics, indent=2))
-    print(f"Results: {results}")
+    record = {
+        "checkpoint": str(args.checkpoint),
+        "split": args.split,
+        "windows": len(dataset.indices),
+        "ttst": bool(_base_config(model).use_ttst),
+        "precision": trainer.precision,
+        "num_rounds": config.evaluation.num_rounds,
+        **metrics,
+    }
+    save_json(out, record)
+    print(json.dumps(record, indent=2))
+    print(f"Results: {out}")
     return 0
+
+
+def _base_config(model):
+    return getattr(model, "get_base_model", lambda: model)().config
+
+
+def _evaluation_path(config, checkpoint: Path, split: str, model) -> Path:
+    """``<output_dir>/evaluate/<checkpoint path, '/' → '__'>/<split>[_ttst].json``: one file per model and setting."""
+    try:
+        name = checkpoint.resolve().relative_to(Path.cwd().resolve())
+    except ValueError:
+        name = checkpoint.resolve()
+    slug = "__".join(part for part in name.parts if part not in ("/", ".."))
+    suffix = "_ttst" if _base_config(model).use_ttst else ""
+    return config.output_dir / "evaluate" / slug / f"{split}{suffix}.json"
 
 
 @_reporting_config_errors

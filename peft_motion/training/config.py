@@ -19,7 +19,7 @@ import yaml
 
 from peft_motion.adaptation import METHODS as ADAPTATION_METHODS
 from peft_motion.precision import PRECISIONS
-from peft_motion.training.trainer import LR_SCHEDULES
+from peft_motion.training.trainer import BATCHINGS, LR_SCHEDULES
 from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 
 
@@ -44,8 +44,9 @@ DATA_ROOT_ENV = "PEFT_MOTION_DATA_ROOT"
 MODEL_TYPES = ("ynet", "ynet_mod", "vit_planner")
 GROUP_FAMILIES = {"ynet": "ynet", "ynet_mod": "ynet_mod", "vit_planner": "vit"}
 """Model type -> its family of MoSA group presets (``peft_motion.tuners.mosa.presets.GROUP_PATTERNS``)."""
-DATASETS = ("sdd", "synthetic", "ind", "l5")
-"""``sdd``, ``ind``, ``l5``: the real layouts (DATASETS.md); ``synthetic``: the generated world, SDD layout."""
+DATASETS = ("sdd", "sdd_trajnet", "synthetic", "ind", "l5")
+"""``sdd``, ``sdd_trajnet`` (the TrajNet split's track files), ``ind``, ``l5``: the real layouts (DATASETS.md);
+``synthetic``: the generated world, SDD layout."""
 GROUP_ALIASES = {"S": "scene", "A": "agent", "F": "fusion"}
 """The paper's Y-Net-Mod table names encoder groups by letter: S(cene), A(gent motion), F(usion)."""
 
@@ -60,7 +61,11 @@ class DataConfig:
 
     ``source`` and ``target`` are selections handed to the data package (scenes, labels, speed range, …);
     ``mode`` is ``scene`` (the authors' whole-scene input) or ``crop`` (a ``crop_size`` window around the
-    last observed position, for CPUs). Scene maps come from the label masks by default; ``segmentation``
+    last observed position, or ``crop_ahead`` steps ahead of it along the observed velocity, for CPUs).
+    ``source_test`` (a selection), when set, is the source test set instead of ``source_split``'s test fraction
+    (the TrajNet test videos); an empty ``target`` means a pretraining-only experiment. ``masks`` overrides the
+    folder of ``<scene>_mask.png`` files; ``missing_scene_maps: skip`` leaves out (with a warning naming them) the
+    scenes that have no mask, instead of failing. Scene maps come from the label masks by default; ``segmentation``
     (a checkpoint for ``peft_motion.data.scenes.load_smp_segmentation``) segments the scene images instead
     (SDD ``reference.jpg``, inD ``XX_background.png``), ``segmentation_trust_pickle`` allowing the authors'
     pickled file. Level 5 (``dataset: l5``) uses ``source``, ``target``, ``validation`` and ``test`` as zarr
@@ -72,7 +77,9 @@ class DataConfig:
     horizon: str = "shortterm"
     mode: str = "scene"
     crop_size: int = 256
+    crop_ahead: int = 0
     source: dict = field(default_factory=dict)
+    source_test: dict = field(default_factory=dict)
     target: dict = field(default_factory=dict)
     source_split: tuple[float, float, float] = (0.7, 0.1, 0.2)
     target_val: int = 80
@@ -82,6 +89,8 @@ class DataConfig:
     synthetic_seed: int | None = None
     segmentation: str | None = None
     segmentation_trust_pickle: bool = False
+    masks: str | None = None
+    missing_scene_maps: str = "error"
     validation: dict = field(default_factory=dict)
     test: dict = field(default_factory=dict)
     raster: dict = field(default_factory=dict)
@@ -103,14 +112,21 @@ class ModelConfig:
 class TrainConfig:
     """Optimisation settings shared by pretraining and adaptation (Adam, the paper's batch of 10)."""
 
-    epochs: int = 100
+    epochs: float = 100  # fractions allowed (the Trainer stops mid-epoch)
     batch_size: int = 10
     learning_rate: float = 5e-5
     lr_schedule: str = "constant"
-    lr_milestones: tuple[int, ...] = (20,)
+    lr_milestones: tuple[float, ...] = (20,)
     lr_gamma: float = 0.1
     early_stop: int | None = None
     max_steps: int = -1
+    # Gradient clipping: None (the authors: no clipping) or a max norm (transformers' own default is 1.0).
+    max_grad_norm: float | None = None
+    # 'random' batches over the whole training set, or 'scene': each batch from one scene (the authors' loader).
+    batching: str = "random"
+    # Validate and checkpoint every N optimiser steps (None: once per epoch). Resuming restarts from the last one.
+    eval_steps: int | None = None
+    dataloader_workers: int = 0
     # Model selection on the mean of the last N validation ADEs (the authors' --smooth_val uses 9); 1 = raw ADE.
     selection_window: int = 1
 
@@ -227,7 +243,9 @@ def normalise_groups(groups, path: Path, field_name: str, model_type: str) -> li
     return names
 
 
-def _methods(values: Any, path: Path, model_type: str) -> list[MethodSpec]:
+def _methods(values: Any, path: Path, model_type: str, pretrain_only: bool = False) -> list[MethodSpec]:
+    if values is None and pretrain_only:
+        return []
     if not isinstance(values, dict) or not values:
         raise _fail(path, "adapt.methods", "expected a non-empty mapping of name -> {learning_rate, ...}")
     specs = []
@@ -260,8 +278,22 @@ def _methods(values: Any, path: Path, model_type: str) -> list[MethodSpec]:
 def _check_train(config: TrainConfig, path: Path, prefix: str) -> None:
     if config.lr_schedule not in LR_SCHEDULES:
         raise _fail(path, f"{prefix}.lr_schedule", f"expected one of {list(LR_SCHEDULES)}, got {config.lr_schedule!r}")
-    if config.epochs < 1 or config.batch_size < 1:
+    if not isinstance(config.epochs, (int, float)) or config.epochs <= 0 or config.batch_size < 1:
         raise _fail(path, prefix, f"epochs and batch_size must be >= 1, got {config.epochs} and {config.batch_size}")
+    if config.batching not in BATCHINGS:
+        raise _fail(path, f"{prefix}.batching", f"expected one of {list(BATCHINGS)}, got {config.batching!r}")
+    if config.max_grad_norm is not None and not (
+        isinstance(config.max_grad_norm, (int, float)) and config.max_grad_norm > 0
+    ):
+        raise _fail(
+            path,
+            f"{prefix}.max_grad_norm",
+            f"expected null (no clipping) or a number > 0, got {config.max_grad_norm!r}",
+        )
+    for name in ("eval_steps", "dataloader_workers"):
+        value, low = getattr(config, name), 1 if name == "eval_steps" else 0
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < low):
+            raise _fail(path, f"{prefix}.{name}", f"expected an integer >= {low}, got {value!r}")
     if not isinstance(config.selection_window, int) or config.selection_window < 1:
         raise _fail(path, f"{prefix}.selection_window", f"expected an integer >= 1, got {config.selection_window!r}")
     for name in ("learning_rate", "lr_gamma"):
@@ -303,7 +335,8 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     if model.type not in MODEL_TYPES:
         raise _fail(path, "model.type", f"expected one of {list(MODEL_TYPES)}, got {model.type!r}")
     adapt_raw = dict(raw.get("adapt") or {})
-    methods = _methods(adapt_raw.pop("methods", None), path, model.type)
+    pretrain_only = not (raw.get("data") or {}).get("target") and (raw.get("data") or {}).get("dataset") != "l5"
+    methods = _methods(adapt_raw.pop("methods", None), path, model.type, pretrain_only)
     config = ExperimentConfig(
         name=str(raw.get("name") or path.stem),
         path=path,
@@ -338,6 +371,12 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         raise _fail(path, "data.segmentation", f"segmentation checkpoint {config.data.segmentation} not found")
     if config.data.mode not in ("scene", "crop"):
         raise _fail(path, "data.mode", f"expected 'scene' or 'crop', got {config.data.mode!r}")
+    if config.data.missing_scene_maps not in ("error", "skip"):
+        raise _fail(
+            path, "data.missing_scene_maps", f"expected 'error' or 'skip', got {config.data.missing_scene_maps!r}"
+        )
+    if not isinstance(config.data.crop_ahead, int) or config.data.crop_ahead < 0:
+        raise _fail(path, "data.crop_ahead", f"expected an integer >= 0 (steps), got {config.data.crop_ahead!r}")
     if config.data.n_target_rule not in ("first", "random"):
         raise _fail(path, "data.n_target_rule", f"expected 'first' or 'seed', got {config.data.n_target_rule!r}")
     if not config.adapt.n_target or min(config.adapt.n_target) < 1:

@@ -15,7 +15,10 @@ aside (seeded) and the rest as the pool the N_target training windows are taken 
 ``peft_motion.data.ind.VEHICLE_MIN_AVG_SPEED``) and, for inD, ``recordings`` (ids such as ``"00"``).
 """
 
-from dataclasses import dataclass
+import importlib
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +28,7 @@ from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_t
 
 __all__ = ["ExperimentData", "build_experiment_data", "ensure_synthetic_world"]
 
-_SELECTION_KEYS = {"scenes", "exclude_scenes", "labels", "speed", "min_avg_speed", "recordings"}
+_SELECTION_KEYS = {"split", "scenes", "exclude_scenes", "labels", "speed", "min_avg_speed", "recordings"}
 
 
 @dataclass
@@ -52,6 +55,7 @@ class ExperimentData:
             self.scene_maps,
             indices=indices,
             crop_size=data.crop_size if data.mode == "crop" else None,
+            crop_ahead=data.crop_ahead,
             augment=augment,
         )
 
@@ -75,37 +79,104 @@ def ensure_synthetic_world(config: ExperimentConfig) -> Path:
     return root / "sdd"
 
 
-def _reader(config: ExperimentConfig):
-    """The data package module reading the experiment's windows (``sdd`` or ``ind``)."""
-    from peft_motion.data import ind, sdd
+@dataclass(frozen=True)
+class WindowReader:
+    """How the heatmap protocol reads one dataset: one entry of :data:`WINDOW_READERS`.
 
-    dataset = config.data.dataset
-    if dataset not in ("sdd", "synthetic", "ind"):
-        raise ConfigError(
-            f"{config.path}: field 'data.dataset': {dataset!r} is not read by the heatmap protocol; "
-            "expected 'sdd', 'synthetic' or 'ind'"
-        )
-    return ind if dataset == "ind" else sdd
+    ``module`` (in ``peft_motion.data``) has ``load_windows`` and the ``SHORT_TERM`` / ``LONG_TERM`` horizons;
+    ``root(config)`` is the folder it loads (checked: a ``ConfigError`` otherwise); ``load(config, root, horizon)``
+    returns the windows; ``scene_file(config, root, scene_id, kind)`` the mask or image of a scene; ``splits(root)``,
+    for a dataset with a predefined split, ``{split: [scene ids]}`` (the ``split`` key of a selection).
+    """
+
+    module: str
+    root: Callable
+    scene_file: Callable
+    splits: Callable | None = None
+
+    @property
+    def reader(self):
+        return importlib.import_module(f"peft_motion.data.{self.module}")
+
+    def load(self, root: Path, horizon: dict):
+        return self.reader.load_windows(root, step=horizon["step"], window=horizon["window"], stride=horizon["stride"])
 
 
-def _dataset_root(config: ExperimentConfig) -> Path:
-    """The folder the reader loads: SDD ``annotations/`` parent, or inD recordings' folder (or its parent)."""
-    from peft_motion.data import ind
-
-    if config.data.dataset == "ind":
-        root = config.data_root
-        try:
-            ind.find_recordings(root)
-        except FileNotFoundError as error:
-            raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
-        return root
+def _sdd_root(config: ExperimentConfig) -> Path:
     root = ensure_synthetic_world(config) if config.data.dataset == "synthetic" else config.data_root
     if not (root / "annotations").is_dir():
         raise ConfigError(f"{config.path}: field 'data.root': no SDD annotations/ folder under {root}")
     return root
 
 
-def _selection(windows, selection: dict, config: ExperimentConfig, name: str) -> np.ndarray:
+def _checked_root(finder: str):
+    """A ``root(config)`` that checks the data root with ``peft_motion.data.<module>.<function>``."""
+    module, function = finder.split(".")
+
+    def root(config: ExperimentConfig) -> Path:
+        try:
+            getattr(importlib.import_module(f"peft_motion.data.{module}"), function)(config.data_root)
+        except (FileNotFoundError, ValueError) as error:
+            raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
+        return config.data_root
+
+    return root
+
+
+def _masks_folder(config: ExperimentConfig, default: Path) -> Path:
+    return Path(config.data.masks).expanduser().resolve() if config.data.masks else default
+
+
+def _sdd_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: str) -> Path:
+    from peft_motion.data.scenes import sdd_scene_file
+
+    if kind == "mask":
+        return _masks_folder(config, root / "masks") / f"{scene_id}_mask.png"
+    return sdd_scene_file(root, scene_id, kind)
+
+
+def _ind_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: str) -> Path:
+    from peft_motion.data import ind
+
+    if kind == "mask" and config.data.masks:
+        return _masks_folder(config, root) / f"{scene_id}_mask.png"
+    found = ind.scene_masks(root) if kind == "mask" else ind.scene_backgrounds(root)
+    return found.get(scene_id, root / "masks" / f"{scene_id}_mask.png")
+
+
+def _trajnet_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: str) -> Path:
+    if kind != "mask":
+        raise ConfigError(f"{config.path}: field 'data.segmentation': TrajNet files come without scene images")
+    return _masks_folder(config, root.parent / "sdd" / "masks") / f"{scene_id}_mask.png"
+
+
+def _trajnet_splits(root: Path) -> dict:
+    from peft_motion.data import trajnet
+
+    return trajnet.split_scenes(root)
+
+
+WINDOW_READERS = {
+    "sdd": WindowReader("sdd", _sdd_root, _sdd_scene_file),
+    "synthetic": WindowReader("sdd", _sdd_root, _sdd_scene_file),
+    "ind": WindowReader("ind", _checked_root("ind.find_recordings"), _ind_scene_file),
+    "sdd_trajnet": WindowReader(
+        "trajnet", _checked_root("trajnet.find_track_files"), _trajnet_scene_file, _trajnet_splits
+    ),
+}
+"""``data.dataset`` → its :class:`WindowReader`. A new trajectory dataset is one reader module plus one entry here."""
+
+
+def _entry(config: ExperimentConfig) -> WindowReader:
+    if config.data.dataset not in WINDOW_READERS:
+        raise ConfigError(
+            f"{config.path}: field 'data.dataset': {config.data.dataset!r} is not read by the heatmap protocol; "
+            f"expected one of {sorted(WINDOW_READERS)}"
+        )
+    return WINDOW_READERS[config.data.dataset]
+
+
+def _selection(windows, selection: dict, config: ExperimentConfig, name: str, root: Path) -> np.ndarray:
     unknown = sorted(set(selection) - _SELECTION_KEYS)
     if unknown:
         raise ConfigError(
@@ -123,6 +194,19 @@ def _selection(windows, selection: dict, config: ExperimentConfig, name: str) ->
     def in_scenes(scenes):
         return np.isin(windows.scene_id, list(scenes)) | np.isin(scene_names, list(scenes))
 
+    if selection.get("split"):
+        splits_of = _entry(config).splits
+        if splits_of is None:
+            raise ConfigError(
+                f"{config.path}: field 'data.{name}.split': {config.data.dataset} has no predefined split"
+            )
+        splits = splits_of(root)
+        if selection["split"] not in splits:
+            raise ConfigError(
+                f"{config.path}: field 'data.{name}.split': expected one of {sorted(splits)}, "
+                f"got {selection['split']!r}"
+            )
+        mask &= np.isin(windows.scene_id, splits[selection["split"]])
     if selection.get("scenes"):
         mask &= in_scenes(selection["scenes"])
     if selection.get("exclude_scenes"):
@@ -147,11 +231,14 @@ def _selection(windows, selection: dict, config: ExperimentConfig, name: str) ->
 
 def _load_windows(config: ExperimentConfig, root: Path, obs_len: int, pred_len: int):
     data = config.data
-    reader = _reader(config)
+    entry = _entry(config)
     if data.horizon not in ("shortterm", "longterm"):
         raise ConfigError(
             f"{config.path}: field 'data.horizon': expected 'shortterm' or 'longterm', got {data.horizon!r}"
         )
+    reader = entry.reader
+    if data.horizon == "longterm" and not hasattr(reader, "LONG_TERM"):
+        raise ConfigError(f"{config.path}: field 'data.horizon': {data.dataset} has only the short-term horizon")
     horizon = reader.LONG_TERM if data.horizon == "longterm" else reader.SHORT_TERM
     if horizon["obs_len"] != obs_len or horizon["window"] != obs_len + pred_len:
         raise ConfigError(
@@ -159,7 +246,7 @@ def _load_windows(config: ExperimentConfig, root: Path, obs_len: int, pred_len: 
             f"{horizon['window'] - horizon['obs_len']} steps but the model expects {obs_len} + {pred_len}"
         )
     try:
-        return reader.load_windows(root, step=horizon["step"], window=horizon["window"], stride=horizon["stride"])
+        return entry.load(root, horizon)
     except (FileNotFoundError, ValueError) as error:
         raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
 
@@ -179,26 +266,42 @@ def _segmentation_network(config: ExperimentConfig):
 
 def _scene_sources(config: ExperimentConfig, root: Path, scene_ids: list[str], kind: str) -> dict[str, Path]:
     """Scene id → mask or image file for the experiment's scenes; a missing one is a ``ConfigError``."""
-    from peft_motion.data import ind
-    from peft_motion.data.scenes import sdd_scene_file
-
-    if config.data.dataset == "ind":  # every scene with windows has a background: only masks can be missing
-        found = ind.scene_masks(root) if kind == "mask" else ind.scene_backgrounds(root)
-        sources = {sid: found.get(sid, root / "masks" / f"{sid}_mask.png") for sid in scene_ids}
-    else:
-        sources = {sid: sdd_scene_file(root, sid, kind) for sid in scene_ids}
+    entry = _entry(config)
+    sources = {sid: entry.scene_file(config, root, sid, kind) for sid in scene_ids}
     missing = sorted(sid for sid, path in sources.items() if not path.is_file())
     if missing:
         hint = (
             "; real inD ships no masks: set data.segmentation to a segmentation checkpoint (e.g. the authors' "
             "inD_segmentation.pth) to segment the XX_background.png images, or provide the masks"
-            if kind == "mask"
-            else ""
+            if kind == "mask" and config.data.dataset == "ind"
+            else "; or set data.missing_scene_maps: skip to leave those scenes out"
         )
         raise ConfigError(
             f"{config.path}: no scene {kind} for {missing} under {root} (expected {sources[missing[0]]}){hint}"
         )
     return sources
+
+
+def _drop_scenes_without_maps(config: ExperimentConfig, root: Path, windows):
+    """With ``data.missing_scene_maps: skip``, the windows of scenes that have no mask / image are left out (warned)."""
+    if config.data.missing_scene_maps == "error":
+        return windows
+    kind = "image" if config.data.segmentation else "mask"
+    entry = _entry(config)
+    missing = [
+        sid
+        for sid in sorted(set(windows.scene_id.tolist()))
+        if not entry.scene_file(config, root, sid, kind).is_file()
+    ]
+    if not missing:
+        return windows
+    dropped = np.isin(windows.scene_id, missing)
+    warnings.warn(
+        f"{config.path}: no scene {kind} for {missing}: left out their {int(dropped.sum())} of {len(windows)} "
+        "windows (data.missing_scene_maps: skip)",
+        stacklevel=2,
+    )
+    return windows.select(np.flatnonzero(~dropped))
 
 
 def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resize_factor: float):
@@ -226,27 +329,39 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
         from peft_motion.training.l5 import build_l5_data
 
         return build_l5_data(config, model_config)
-    root = _dataset_root(config)
+    root = _entry(config).root(config)
     windows = _load_windows(config, root, model_config.obs_len, model_config.pred_len)
-    source_ids = _selection(windows, data.source, config, "source")
-    target_ids = _selection(windows, data.target, config, "target")
-    overlap = np.intersect1d(source_ids, target_ids).size
-    if overlap:
-        raise ConfigError(f"{config.path}: data.source and data.target share {overlap} windows")
+    windows = _drop_scenes_without_maps(config, root, windows)
+    source_ids = _selection(windows, data.source, config, "source", root)
+    held_out = {"target": data.target, "source_test": data.source_test}
+    held_out_ids = {name: _selection(windows, sel, config, name, root) for name, sel in held_out.items() if sel}
+    for name, ids in held_out_ids.items():
+        overlap = np.intersect1d(source_ids, ids).size
+        if overlap:
+            raise ConfigError(f"{config.path}: data.source and data.{name} share {overlap} windows")
     val_fraction, test_fraction = data.source_split[1], data.source_split[2]
+    if data.source_test:
+        test_fraction = 0.0  # the source test set is the data.source_test selection
     source = random_split(source_ids, val=val_fraction, test=test_fraction, seed=data.split_seed)
+    if data.source_test:
+        source = replace(source, test=held_out_ids["source_test"])
     if config.pretrain.max_train_windows:
         source = source.with_train(source.train[: config.pretrain.max_train_windows])
-    target_test = data.target_test if data.target_test is not None else 0.2
-    try:
-        target = random_split(target_ids, val=data.target_val, test=target_test, seed=data.split_seed)
-    except ValueError as error:
-        raise ConfigError(f"{config.path}: fields 'data.target_val'/'data.target_test': {error}") from None
-    check_n_target(config, len(target.train))
+    target_ids = held_out_ids.get("target", np.empty(0, dtype=np.int64))
+    if len(target_ids):
+        target_test = data.target_test if data.target_test is not None else 0.2
+        try:
+            target = random_split(target_ids, val=data.target_val, test=target_test, seed=data.split_seed)
+        except ValueError as error:
+            raise ConfigError(f"{config.path}: fields 'data.target_val'/'data.target_test': {error}") from None
+        check_n_target(config, len(target.train))
+    else:  # a pretraining-only experiment (e.g. the TrajNet benchmark): no target domain
+        target = random_split(target_ids, val=0, test=0, seed=data.split_seed)
     test_ids = target.test
     if config.evaluation.max_test_windows:
         test_ids = test_ids[: config.evaluation.max_test_windows]
-    scene_ids = sorted(set(windows.scene_id[np.concatenate([source_ids, target_ids])].tolist()))
+    used = np.concatenate([source_ids, *held_out_ids.values()])
+    scene_ids = sorted(set(windows.scene_id[used].tolist()))
     scene_maps = _scene_maps(config, root, scene_ids, model_config.resize_factor)
     experiment = ExperimentData(
         config=config,
@@ -263,6 +378,7 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     experiment.source_train = experiment.dataset(source.train, augment=config.pretrain.augment)
     experiment.source_val = experiment.dataset(source.val)
     experiment.source_test = experiment.dataset(source.test)
-    experiment.target_val = experiment.dataset(target.val)
-    experiment.target_test = experiment.dataset(test_ids)
+    if len(target_ids):
+        experiment.target_val = experiment.dataset(target.val)
+        experiment.target_test = experiment.dataset(test_ids)
     return experiment

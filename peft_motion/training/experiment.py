@@ -16,10 +16,20 @@ from transformers import EarlyStoppingCallback, set_seed
 from transformers.trainer_utils import get_last_checkpoint
 
 from peft_motion.training.config import ConfigError, ExperimentConfig, MethodSpec, TrainConfig, check_checkpoint_fits
-from peft_motion.training.trainer import MotionTrainer, motion_training_arguments, selection_callbacks
+from peft_motion.training.trainer import LearningCurve, MotionTrainer, motion_training_arguments, selection_callbacks
 
 
-__all__ = ["AdaptationResult", "adapt", "evaluate", "load_model", "model_config", "new_model", "pretrain", "train"]
+__all__ = [
+    "AdaptationResult",
+    "adapt",
+    "evaluate",
+    "load_model",
+    "model_config",
+    "new_model",
+    "pretrain",
+    "train",
+    "with_ttst",
+]
 
 
 def model_config(config: ExperimentConfig):
@@ -90,6 +100,16 @@ def train(
     evaluation = config.evaluation
     metric, callbacks = selection_callbacks(f"min_ade_{evaluation.num_samples}", selection_window, settings.early_stop)
     evaluate_each_epoch = data_val is not None
+    per_steps = {}
+    if settings.eval_steps:
+        per_steps = {
+            "eval_strategy": "steps" if evaluate_each_epoch else "no",
+            "save_strategy": "steps",
+            "logging_strategy": "steps",
+            "eval_steps": settings.eval_steps,
+            "save_steps": settings.eval_steps,
+            "logging_steps": min(settings.eval_steps, 200),
+        }
     args = motion_training_arguments(
         str(output_dir),
         learning_rate=learning_rate,
@@ -100,6 +120,9 @@ def train(
         num_samples=evaluation.num_samples,
         evaluate=evaluate_each_epoch,
         show_progress=config.show_progress,
+        max_grad_norm=settings.max_grad_norm or 0.0,  # 0: no clipping
+        dataloader_num_workers=settings.dataloader_workers,
+        **per_steps,
         **({"metric_for_best_model": metric} if evaluate_each_epoch else {}),
     )
     trainer = MotionTrainer(
@@ -115,11 +138,21 @@ def train(
         lr_gamma=settings.lr_gamma,
         channels_last=config.channels_last,
         precision=config.precision,
-        callbacks=callbacks if evaluate_each_epoch else [],
+        batching=settings.batching,
+        callbacks=[*callbacks, LearningCurve()] if evaluate_each_epoch else [],
     )
     last = get_last_checkpoint(str(output_dir)) if resume and output_dir.is_dir() else None
     trainer.train(resume_from_checkpoint=last)
     return trainer
+
+
+def with_ttst(model, enabled: bool = True):
+    """Turn Y-Net's test-time sampling trick on or off for ``model`` (a Y-Net or a PEFT model over one)."""
+    base = getattr(model, "get_base_model", lambda: model)()
+    if not hasattr(base.config, "use_ttst"):
+        raise ConfigError(f"{type(base).__name__} has no TTST (a Y-Net / Y-Net-Mod setting)")
+    base.config.use_ttst = bool(enabled)
+    return model
 
 
 def evaluate(trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "test") -> dict[str, float]:
@@ -175,6 +208,7 @@ def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, res
         selection_window=settings.selection_window,
     )
     trainer.save_model(str(final))
+    LearningCurve.copy_to(output_dir, final)
     return final
 
 

@@ -18,8 +18,16 @@ from peft_motion.metrics import topk_displacement_errors
 from peft_motion.precision import autocast, resolve_precision
 
 
-__all__ = ["LR_SCHEDULES", "MotionTrainer", "early_stopping", "motion_training_arguments"]
+__all__ = [
+    "BATCHINGS",
+    "LR_SCHEDULES",
+    "LearningCurve",
+    "MotionTrainer",
+    "early_stopping",
+    "motion_training_arguments",
+]
 
+BATCHINGS = ("random", "scene")
 LR_SCHEDULES = ("constant", "step", "one_cycle")
 """``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
 
@@ -101,6 +109,46 @@ class SmoothedSelection(TrainerCallback):
             metrics[f"eval_smoothed_{self.metric}"] = sum(recent) / len(recent)
 
 
+class LearningCurve(TrainerCallback):
+    """Writes the validation curve (``learning_curve.json`` and a ``learning_curve.png`` of ADE / FDE per
+    evaluation) into the Trainer's output folder after every evaluation; ``copy_to`` copies them next to a model."""
+
+    NAMES = ("learning_curve.json", "learning_curve.png")
+
+    def __init__(self, metric_prefix: str = "eval_min_"):
+        self.metric_prefix = metric_prefix
+
+    def on_evaluate(self, args, state, control, metrics=None, **kwargs):
+        if not state.is_world_process_zero:
+            return
+        from pathlib import Path
+
+        from peft_motion.data.cache import save_json
+        from peft_motion.viz import plot_learning_curve, save_figure
+
+        points = [
+            {
+                "step": entry["step"],
+                "epoch": entry.get("epoch"),
+                **{k: v for k, v in entry.items() if k.startswith(self.metric_prefix)},
+            }
+            for entry in state.log_history
+            if any(key.startswith(self.metric_prefix) for key in entry)
+        ]
+        out = Path(args.output_dir)
+        save_json(out / self.NAMES[0], points)
+        save_figure(plot_learning_curve(points), out / self.NAMES[1])
+
+    @classmethod
+    def copy_to(cls, source_dir, target_dir) -> None:
+        import shutil
+        from pathlib import Path
+
+        for name in cls.NAMES:
+            if (Path(source_dir) / name).is_file():
+                shutil.copyfile(Path(source_dir) / name, Path(target_dir) / name)
+
+
 def selection_callbacks(metric: str, window: int, patience: int | None) -> tuple[str, list]:
     """``metric_for_best_model`` and the callbacks of the paper's selection: raw (``window=1``) or smoothed."""
     if window == 1:
@@ -117,11 +165,14 @@ class MotionTrainer(Trainer):
         num_samples: K, the goals sampled per agent at evaluation (the paper's top-20).
         num_rounds: sampling rounds averaged per evaluation (the authors test with 3).
         lr_schedule: one of ``LR_SCHEDULES``.
-        lr_milestones: epochs after which ``step`` multiplies the rate by ``lr_gamma``.
+        lr_milestones: epochs (fractions allowed) after which ``step`` multiplies the rate by ``lr_gamma``.
         lr_gamma: the step-decay factor.
         channels_last: run a Y-Net in the channels_last memory layout (``None``: on CPU, where oneDNN convs are ~25%
             faster per training step in it; same results up to float rounding). Models without a ``memory_format``
             (the raster planner) are left as they are.
+        batching: ``random`` (batches drawn from the whole training set, the Trainer's sampler) or ``scene`` (each
+            batch from one scene and one augmentation, shuffled per epoch: the authors' whole-scene loader; needs a
+            dataset with ``group_ids``, such as ``TrajectoryDataset``).
         precision: ``fp32``, ``bf16`` (the forward passes of training, evaluation and ``predict`` under a bfloat16
             autocast; loss, sampling and k-means stay float32) or ``auto`` (``bf16`` where the device computes it
             natively, e.g. a CPU with AMX). ``self.precision`` holds the resolved value.
@@ -137,18 +188,22 @@ class MotionTrainer(Trainer):
         num_samples: int = 20,
         num_rounds: int = 1,
         lr_schedule: str = "constant",
-        lr_milestones: tuple[int, ...] = (20,),
+        lr_milestones: tuple[float, ...] = (20,),
         lr_gamma: float = 0.1,
         channels_last: bool | None = None,
         precision: str = "fp32",
+        batching: str = "random",
         **kwargs,
     ):
+        if batching not in BATCHINGS:
+            raise ValueError(f"batching: expected one of {BATCHINGS}, got {batching!r}")
         if lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {lr_schedule!r}")
         if num_samples < 1 or num_rounds < 1:
             raise ValueError(f"num_samples and num_rounds must be >= 1, got {num_samples} and {num_rounds}")
         super().__init__(*args, **kwargs)
         self.precision = resolve_precision(precision, self.args.device.type)
+        self.batching = batching
         if channels_last is None:
             channels_last = self.args.device.type == "cpu"
         if channels_last and hasattr(self.model, "memory_format"):
@@ -167,6 +222,30 @@ class MotionTrainer(Trainer):
         self.model_accepts_loss_kwargs = False
         if self.args.disable_tqdm:  # quiet means quiet: no per-epoch log dicts either
             self.remove_callback(PrinterCallback)
+
+    def get_train_dataloader(self):
+        if self.batching == "random":
+            return super().get_train_dataloader()
+        from torch.utils.data import DataLoader
+
+        from peft_motion.data.datasets import SceneGroupedBatchSampler
+
+        if not hasattr(self.train_dataset, "group_ids"):
+            raise ValueError("batching='scene' needs a training dataset with group_ids (e.g. TrajectoryDataset)")
+        sampler = SceneGroupedBatchSampler(
+            self.train_dataset.group_ids,
+            self._train_batch_size,
+            shuffle=True,
+            seed=self.args.seed,
+            drop_last=self.args.dataloader_drop_last,
+        )
+        loader = DataLoader(
+            self.train_dataset,
+            batch_sampler=sampler,
+            collate_fn=self.data_collator,
+            num_workers=self.args.dataloader_num_workers,
+        )
+        return self.accelerator.prepare(loader)
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
         with autocast(self.precision, self.args.device.type):
@@ -225,7 +304,7 @@ class MotionTrainer(Trainer):
             optimizer = self.optimizer if optimizer is None else optimizer
             if self.lr_schedule == "step":
                 steps_per_epoch = self.update_steps_per_epoch()
-                milestones = [epoch * steps_per_epoch for epoch in self.lr_milestones]
+                milestones = [round(epoch * steps_per_epoch) for epoch in self.lr_milestones]
                 self.lr_scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, milestones, gamma=self.lr_gamma)
             elif self.lr_schedule == "one_cycle":
                 self.lr_scheduler = torch.optim.lr_scheduler.OneCycleLR(

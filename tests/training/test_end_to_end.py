@@ -1,6 +1,7 @@
 """The commands end to end on a tiny generated world: pretrain -> adapt -> evaluate, benchmark and its resume."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -27,11 +28,20 @@ def test_pretrain_adapt_evaluate_commands_chain_and_agree(tiny_experiment, capsy
     capsys.readouterr()
     assert main(["evaluate", str(tiny_experiment), "--checkpoint", str(run_dir / "model")]) == 0
     printed = capsys.readouterr().out
-    assert "Results:" in printed
-    evaluated = json.loads((out / "evaluate" / "model" / "target_test.json").read_text())
+    adapter_results = Path(printed.rsplit("Results: ", 1)[1].strip())
+    assert adapter_results.parent.parent == out / "evaluate" and adapter_results.name == "target_test.json"
+    evaluated = json.loads(adapter_results.read_text())
     # same model, same test windows, same sampling seed: the evaluate command reproduces the adapt run's numbers
     assert evaluated["min_ade_5"] == pytest.approx(adapted["metrics"]["min_ade_5"])
     assert evaluated["min_fde_5"] == pytest.approx(adapted["metrics"]["min_fde_5"])
+    # the base model's result goes to its own file (both folders are called "model"), and --out is honoured
+    assert main(["evaluate", str(tiny_experiment), "--checkpoint", str(out / "pretrained" / "model")]) == 0
+    base_results = Path(capsys.readouterr().out.rsplit("Results: ", 1)[1].strip())
+    assert base_results != adapter_results and json.loads(adapter_results.read_text()) == evaluated
+    assert json.loads(base_results.read_text())["checkpoint"] == str(out / "pretrained" / "model")
+    chosen = out / "chosen.json"
+    assert main(["evaluate", str(tiny_experiment), "--checkpoint", str(run_dir / "model"), "--out", str(chosen)]) == 0
+    assert json.loads(chosen.read_text())["min_ade_5"] == evaluated["min_ade_5"]
 
 
 def test_benchmark_writes_table_and_resumes_without_losing_or_duplicating_runs(tiny_experiment, capsys):
