@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from conftest import shared_data_root
+
 from peft_motion.data import trajnet
 
 

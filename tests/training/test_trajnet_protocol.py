@@ -2,15 +2,16 @@
 pretraining options (crop ahead, batching, clipping, step-wise validation, learning curve) and TTST evaluation."""
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import torch
+from training_configs import load_with_data, write_config
 
 from peft_motion.cli import main
 from peft_motion.training.config import ConfigError
-from training_configs import load_with_data, write_config
 
 
 TRAJNET_EXPERIMENT = """
@@ -179,7 +180,7 @@ def test_evaluate_source_test_with_and_without_ttst(trajnet_root, tmp_path, caps
         with pytest.warns(UserWarning, match="nexus_2"):
             assert main(["evaluate", str(path), "--checkpoint", str(model_dir), "--split", "source_test", flag]) == 0
         out = capsys.readouterr().out.rsplit("Results: ", 1)[1].strip()
-        results[flag] = json.loads(open(out).read())
+        results[flag] = json.loads(Path(out).read_text())
         assert results[flag]["windows"] == 6 and results[flag]["precision"] == "bf16"
     assert results["--ttst"]["ttst"] and not results["--no-ttst"]["ttst"]
     assert all(np.isfinite(r["min_fde_5"]) for r in results.values())
