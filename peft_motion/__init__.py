@@ -7,6 +7,7 @@ MoSA (and the parallel-adapter baseline) as PEFT methods, so that ``get_peft_mod
 
 __version__ = "0.1.0"
 
+from . import zoo
 from .adaptation import AdaptationSummary, load_official, prepare_for_adaptation
 from .metrics import average_rounds, min_ade_k, min_fde_k, min_joint_ade_fde_k
 from .models import (  # registers Y-Net, Y-Net-Mod and the ViT planner with the Auto classes and timm

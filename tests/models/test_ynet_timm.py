@@ -56,3 +56,10 @@ def test_wrong_in_chans_and_num_classes_are_rejected():
     with pytest.raises(ValueError, match="num_classes has no meaning"):
         timm.create_model("ynet_mod_sdd_shortterm", num_classes=1000)
     assert timm.create_model("ynet_sdd_longterm", in_chans=11, **TINY_CHANNELS).config.obs_len == 5
+
+
+def test_unknown_kwargs_and_features_only_are_refused():
+    with pytest.raises(TypeError, match=r"unexpected keyword arguments \['pred_length'\]"):
+        timm.create_model("ynet_sdd_shortterm", pred_length=30)
+    with pytest.raises(TypeError, match="features_only is not supported.*model.encode"):
+        timm.create_model("ynet_mod_sdd_shortterm", features_only=True)

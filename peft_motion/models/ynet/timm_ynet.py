@@ -9,13 +9,19 @@ hosted: convert the authors' checkpoints with ``YNet.from_official_checkpoint`` 
 
 The models built here are the transformers classes (:class:`YNet`, :class:`YNetMod`), so ``save_pretrained`` and
 PEFT work on them unchanged. timm's ``in_chans`` is ``semantic_classes + obs_len`` and ``num_classes`` has no
-meaning (both are checked, then dropped); other keyword arguments override config fields.
+meaning (both are checked, then dropped); other keyword arguments override config fields, and a keyword that
+is no config field is a ``TypeError`` (as for any timm model). ``features_only`` is refused: the encoder's six
+feature maps are ``model.encode(scene, observed_maps)``.
+
+``ynet_sdd_trajnet`` is the model trained by this package on the SDD TrajNet split (``model_zoo/ynet_sdd_trajnet``);
+``pretrained=True`` loads its shipped weights from the zoo folder, offline.
 """
 
 from __future__ import annotations
 
 from timm.models import build_model_with_cfg, generate_default_cfgs, register_model
 
+from ... import zoo
 from .configuration_ynet import YNET_PRESETS, YNetConfig, YNetModConfig
 from .modeling_ynet import YNet, YNetMod
 from .official import clean_official_state_dict
@@ -44,8 +50,23 @@ def _cfg(preset: str, **kwargs):
     }
 
 
+_ZOO_MODELS = {"ynet_sdd_trajnet": ("ynet", "sdd_shortterm")}
+"""timm names of the trained zoo entries -> (architecture, preset the entry's config starts from)."""
+
 default_cfgs = generate_default_cfgs(
-    {f"{arch}_{preset}.untrained": _cfg(preset) for arch in _ARCHITECTURES for preset in YNET_PRESETS}
+    {
+        **{f"{arch}_{preset}.untrained": _cfg(preset) for arch in _ARCHITECTURES for preset in YNET_PRESETS},
+        **{
+            f"{name}.peft_motion": _cfg(
+                preset,
+                file=str(zoo.zoo_dir() / name / zoo.WEIGHTS_NAME),
+                input_size=(6 + YNET_PRESETS[preset]["obs_len"], 128, 128),
+                license="apache-2.0",
+                origin_url="model_zoo/" + name,
+            )
+            for name, (arch, preset) in _ZOO_MODELS.items()
+        },
+    }
 )
 
 
@@ -69,13 +90,26 @@ def _check_timm_kwargs(variant: str, config: YNetConfig, kwargs: dict) -> None:
         )
 
 
-def _create(arch: str, preset: str, pretrained: bool = False, **kwargs):
+def _create(arch: str, preset: str, pretrained: bool = False, variant: str | None = None, **kwargs):
     model_cls, config_cls = _ARCHITECTURES[arch]
-    variant = f"{arch}_{preset}"
+    variant = variant or f"{arch}_{preset}"
+    if kwargs.pop("features_only", False):
+        raise TypeError(
+            f"{variant}: features_only is not supported (Y-Net predicts heatmaps); "
+            "the encoder's six feature maps are model.encode(scene, observed_maps)"
+        )
     build_keys = ("pretrained_cfg", "pretrained_cfg_overlay", "cache_dir")
     build_kwargs = {key: kwargs.pop(key) for key in build_keys if key in kwargs}
     timm_kwargs = {key: kwargs.pop(key) for key in _TIMM_ONLY_KWARGS if key in kwargs}
-    config = config_cls.from_preset(preset, **kwargs)
+    unknown = sorted(set(kwargs) - set(config_cls.from_preset(preset).to_dict()))
+    if unknown:
+        raise TypeError(
+            f"{variant}() got unexpected keyword arguments {unknown}; they are no {config_cls.__name__} field"
+        )
+    if variant in _ZOO_MODELS:
+        config = config_cls.from_pretrained(zoo.path(variant), **kwargs)
+    else:
+        config = config_cls.from_preset(preset, **kwargs)
     _check_timm_kwargs(variant, config, timm_kwargs)
     return build_model_with_cfg(
         lambda **_: model_cls(config),
@@ -133,3 +167,9 @@ def ynet_mod_ind_shortterm(pretrained=False, **kwargs) -> YNetMod:
 def ynet_mod_ind_longterm(pretrained=False, **kwargs) -> YNetMod:
     """Y-Net-Mod, inD long-term."""
     return _create("ynet_mod", "ind_longterm", pretrained, **kwargs)
+
+
+@register_model
+def ynet_sdd_trajnet(pretrained=False, **kwargs) -> YNet:
+    """Y-Net trained by peft_motion on the SDD TrajNet pedestrians (crop 128 at resize 0.25; see the zoo card)."""
+    return _create("ynet", "sdd_shortterm", pretrained, variant="ynet_sdd_trajnet", **kwargs)

@@ -1,0 +1,47 @@
+"""``peft_motion.zoo``: entries, the trained ones, loading, clear errors; the timm name of a trained entry."""
+
+import pytest
+import timm
+import torch
+from ynet_testing import TINY_CHANNELS
+
+from peft_motion import YNet, YNetConfig, zoo
+
+
+@pytest.fixture
+def tiny_zoo(tmp_path, monkeypatch):
+    """A zoo with one trained entry (tiny weights, saved as the TrajNet entry) and one configuration-only entry."""
+    torch.manual_seed(0)
+    trained = YNet(YNetConfig.from_preset("sdd_shortterm", **TINY_CHANNELS))
+    trained.save_pretrained(tmp_path / "ynet_sdd_trajnet")
+    YNetConfig.from_preset("sdd_longterm").save_pretrained(tmp_path / "ynet_sdd_longterm")
+    monkeypatch.setenv(zoo.ZOO_ENV, str(tmp_path))
+    return tmp_path, trained
+
+
+def test_list_and_load(tiny_zoo):
+    root, trained = tiny_zoo
+    assert zoo.list() == ["ynet_sdd_longterm", "ynet_sdd_trajnet"]
+    assert zoo.list(trained=True) == ["ynet_sdd_trajnet"]
+    loaded = zoo.load("ynet_sdd_trajnet")
+    assert type(loaded) is YNet
+    torch.testing.assert_close(loaded.state_dict(), trained.state_dict())
+    with pytest.raises(FileNotFoundError, match="ships no weights.*from_official_checkpoint"):
+        zoo.load("ynet_sdd_longterm")
+    with pytest.raises(KeyError, match="no model-zoo entry 'nope'.*ynet_sdd_trajnet"):
+        zoo.load("nope")
+
+
+def test_timm_pretrained_loads_the_shipped_weights(tiny_zoo):
+    root, trained = tiny_zoo
+    overlay = {"file": str(root / "ynet_sdd_trajnet" / zoo.WEIGHTS_NAME)}  # the cfg's path is fixed at import
+    model = timm.create_model("ynet_sdd_trajnet", pretrained=True, pretrained_cfg_overlay=overlay)
+    assert model.config.encoder_channels == TINY_CHANNELS["encoder_channels"]
+    torch.testing.assert_close(model.state_dict(), trained.state_dict())
+
+
+def test_repository_zoo_lists_its_folders():
+    names = zoo.list()
+    assert "ynet_sdd_shortterm" in names and "ynet_mod_ind_longterm" in names
+    for name in zoo.list(trained=True):
+        assert (zoo.path(name) / "README.md").is_file()
