@@ -72,3 +72,23 @@ def test_adapters_with_different_layouts_share_a_layer():
     unmerged = model(*inputs).goal_logits
     model.merge_adapter()
     torch.testing.assert_close(model(*inputs).goal_logits, unmerged, rtol=1e-4, atol=1e-5)
+
+
+def test_saving_a_wrapped_ynet_saves_its_base_weights_with_a_warning(tmp_path):
+    from peft import get_peft_model
+
+    from peft_motion import MoSAConfig, YNet, YNetConfig
+
+    torch.manual_seed(0)
+    ynet = YNet(YNetConfig.from_preset("sdd_shortterm", encoder_channels=[4, 4, 8, 8, 8], decoder_channels=[8, 8, 8, 4, 4]))
+    base_state = {k: v.clone() for k, v in ynet.state_dict().items()}
+    model = get_peft_model(ynet, MoSAConfig(r=1, groups=["encoder"]))
+    with pytest.warns(UserWarning, match="wrapped by PEFT; saving its base weights without the adapters"):
+        ynet.save_pretrained(tmp_path / "base")
+    reloaded = YNet.from_pretrained(tmp_path / "base")
+    assert reloaded.state_dict().keys() == base_state.keys()
+    torch.testing.assert_close(reloaded.state_dict(), base_state)
+    assert any("mosa_A" in key for key in model.state_dict())  # the live model keeps its adapters
+    model.merge_adapter()
+    with pytest.raises(ValueError, match="adapters are merged"):
+        ynet.save_pretrained(tmp_path / "merged")

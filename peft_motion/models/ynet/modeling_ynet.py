@@ -165,6 +165,17 @@ def waypoint_pyramid(maps: Tensor, num_levels: int) -> list[Tensor]:
     return [maps] + [F.avg_pool2d(maps, kernel_size=2**i, stride=2**i) for i in range(1, num_levels)]
 
 
+def _tuner_layers(model: nn.Module) -> list[tuple[str, nn.Module]]:
+    """``(name, module)`` of the PEFT tuner layers injected into ``model`` (outermost only)."""
+    from peft.tuners.tuners_utils import BaseTunerLayer
+
+    found = []
+    for name, module in model.named_modules():
+        if isinstance(module, BaseTunerLayer) and not any(name.startswith(f"{outer}.") for outer, _ in found):
+            found.append((name, module))
+    return found
+
+
 class YNetPreTrainedModel(PreTrainedModel):
     """Shared loss and inference of Y-Net and Y-Net-Mod; subclasses build ``encoder`` and define :meth:`encode`."""
 
@@ -191,6 +202,36 @@ class YNetPreTrainedModel(PreTrainedModel):
     def encode(self, scene: Tensor, observed_maps: Tensor) -> list[Tensor]:
         """The 6 encoder feature maps for a semantic ``scene`` and the observed distance maps."""
         raise NotImplementedError
+
+    def save_pretrained(self, save_directory, *args, **kwargs):
+        """``PreTrainedModel.save_pretrained``; on a Y-Net that PEFT has wrapped (its layers carry adapters), the
+        **base** weights are saved in the base key layout, without the adapters, and a warning says so.
+
+        (``get_peft_model`` changes the model in place: saving it the plain way would write keys such as
+        ``encoder.stages.0.0.base_layer.weight`` that reload as random weights.) Merged adapters are refused: the
+        base weights then hold the adapters' deltas; ``merge_and_unload()`` first, or unmerge.
+        """
+        tuner_layers = _tuner_layers(self)
+        if not tuner_layers:
+            return super().save_pretrained(save_directory, *args, **kwargs)
+        if any(getattr(layer, "merged", False) for _, layer in tuner_layers):
+            raise ValueError(
+                f"{type(self).__name__}.save_pretrained: adapters are merged into this model's weights; call "
+                "peft_model.merge_and_unload() and save its result, or unmerge() to save the base"
+            )
+        import copy
+        import warnings
+
+        warnings.warn(
+            f"{type(self).__name__}.save_pretrained: this model is wrapped by PEFT; saving its base weights without "
+            "the adapters (save those with peft_model.save_pretrained(folder))",
+            stacklevel=2,
+        )
+        base = copy.deepcopy(self)
+        for name, layer in _tuner_layers(base):
+            parent_name, _, child = name.rpartition(".")
+            setattr(base.get_submodule(parent_name) if parent_name else base, child, layer.get_base_layer())
+        return base.save_pretrained(save_directory, *args, **kwargs)
 
     @property
     def memory_format(self) -> torch.memory_format:
