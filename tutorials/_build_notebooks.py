@@ -21,40 +21,90 @@ def _notebook(cells: list[tuple[str, str]]) -> nbformat.NotebookNode:
 
 
 QUICKSTART = [
-    ("md", "# MoSA in five minutes\n\nBuild Y-Net, wrap it with motion style adapters through the standard PEFT API, "
-     "check that the adapted model starts identical to the base, save and reload the adapter, merge it, and serve "
-     "two motion styles from one base model in one batch."),
-    ("code", "import torch\n\nimport peft_motion  # registers Y-Net with transformers/timm and MoSA with PEFT\n"
-     "from peft import PeftModel, get_peft_model\nfrom peft_motion import MoSAConfig, YNet, YNetConfig\n\n"
-     "torch.manual_seed(0)\nconfig = YNetConfig.from_preset(\"sdd_shortterm\")\nbase = YNet(config).eval()\n"
-     "print(f\"Y-Net parameters: {sum(p.numel() for p in base.parameters()):,}\")"),
+    ("md", """# MoSA in five minutes
+
+Build Y-Net, wrap it with motion style adapters through the standard PEFT API, check that the adapted model starts
+identical to the base, save and reload the adapter, merge it, and serve two motion styles from one base model in one
+batch. Every check below is an `assert`: a failing one fails `make test`."""),
+    ("code", """import tempfile
+from pathlib import Path
+
+import torch
+
+import peft_motion  # registers Y-Net with transformers/timm and MoSA with PEFT
+from peft import PeftModel, get_peft_model
+from peft_motion import MoSAConfig, YNet, YNetConfig
+
+torch.manual_seed(0)
+work = Path(tempfile.mkdtemp())
+base = YNet(YNetConfig.from_preset("sdd_shortterm")).eval()
+base.save_pretrained(work / "base")  # save the base before wrapping: get_peft_model changes a model in place
+num_parameters = sum(p.numel() for p in base.parameters())
+print(f"Y-Net parameters: {num_parameters:,}")
+assert num_parameters == 1_641_381"""),
     ("md", "A toy batch: a 6-class semantic map and the 8 observed-position distance maps, 64×64 pixels."),
-    ("code", "from peft_motion.models.ynet.heatmaps import crop_heatmaps, distance_template\n\n"
-     "B, H, W = 2, 64, 64\nscene = torch.nn.functional.one_hot(torch.randint(0, 6, (B, H, W)), 6).permute(0, 3, 1, 2).float()\n"
-     "observed = torch.linspace(10, 30, 8).view(1, 8, 1).expand(B, 8, 2).clone()\n"
-     "observed_maps = crop_heatmaps(distance_template(256), observed, H, W)\nscene.shape, observed_maps.shape"),
-    ("md", "## Wrap with MoSA\n\n`r=1` on all nine encoder convolutions, the authors' setting for Y-Net: "
-     "9·r·(C_in + C_out) parameters per 3×3 conv."),
-    ("code", "model = get_peft_model(YNet(config).eval(), MoSAConfig(r=1, groups=[\"encoder\"]))\n"
-     "model.base_model.model.load_state_dict(base.state_dict(), strict=False)\nmodel.print_trainable_parameters()\n"
-     "with torch.no_grad():\n    same = torch.allclose(model(scene, observed_maps).goal_logits, base(scene, observed_maps).goal_logits)\n"
-     "print(\"identical to the base at initialisation:\", same)"),
-    ("md", "One optimisation step on a random future changes only the adapter weights."),
-    ("code", "future = torch.linspace(30, 50, 12).view(1, 12, 1).expand(B, 12, 2).clone()\n"
-     "optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=3e-3)\n"
-     "for _ in range(2):\n    loss = model(scene, observed_maps, future=future).loss\n    optimizer.zero_grad(); loss.backward(); optimizer.step()\n"
-     "print(f\"loss {loss.item():.3f}\")"),
+    ("code", """B, H, W = 3, 64, 64
+scene = torch.nn.functional.one_hot(torch.randint(0, 6, (B, H, W)), 6).permute(0, 3, 1, 2).float()
+observed = torch.linspace(10, 30, 8).view(1, 8, 1).expand(B, 8, 2).clone()
+observed_maps = base.distance_maps(observed, scene)
+with torch.no_grad():
+    base_logits = base(scene, observed_maps).goal_logits
+assert observed_maps.shape == (B, 8, H, W)"""),
+    ("md", """## Wrap with MoSA
+
+`r=1` on all nine encoder convolutions, the authors' setting for Y-Net: 9·r·(C_in + C_out) parameters per 3×3
+conv. The adapters' second factor starts at zero, so the wrapped model computes exactly what the base does."""),
+    ("code", """model = get_peft_model(YNet.from_pretrained(work / "base").eval(), MoSAConfig(r=1, groups=["encoder"]))
+trainable, total = model.get_nb_trainable_parameters()
+print(f"trainable {trainable:,} of {total:,}")
+with torch.no_grad():
+    same = torch.allclose(model(scene, observed_maps).goal_logits, base_logits)
+print("identical to the base at initialisation:", same)
+assert trainable == 8_190 and same"""),
+    ("md", "Two optimisation steps on a made-up future change only the adapter weights."),
+    ("code", """future = torch.linspace(30, 50, 12).view(1, 12, 1).expand(B, 12, 2).clone()
+frozen = {name: p.detach().clone() for name, p in model.named_parameters() if not p.requires_grad}
+optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=3e-3)
+model.train()
+for _ in range(2):
+    loss = model(scene, observed_maps, future=future).loss
+    optimizer.zero_grad(); loss.backward(); optimizer.step()
+model.eval()
+print(f"loss {loss.item():.3f}")
+assert all(torch.equal(p, frozen[name]) for name, p in model.named_parameters() if name in frozen)
+with torch.no_grad():
+    adapted_logits = model(scene, observed_maps).goal_logits
+assert not torch.allclose(adapted_logits, base_logits)"""),
     ("md", "## Save, reload, merge"),
-    ("code", "import tempfile, os\n\nfolder = tempfile.mkdtemp()\nmodel.save_pretrained(folder)\nprint(sorted(os.listdir(folder)))\n"
-     "reloaded = PeftModel.from_pretrained(YNet(config).eval(), folder)\n"
-     "reloaded.base_model.model.load_state_dict(base.state_dict(), strict=False)\n"
-     "with torch.no_grad():\n    a = model(scene, observed_maps).goal_logits\n    b = reloaded(scene, observed_maps).goal_logits\n"
-     "    merged = reloaded.merge_and_unload()\n    c = merged(scene, observed_maps).goal_logits\n"
-     "print(\"reloaded equal:\", torch.allclose(a, b, atol=1e-5), \"| merged equal:\", torch.allclose(a, c, atol=1e-4), type(merged).__name__)"),
-    ("md", "## Sampling 20 futures\n\n`predict` draws 20 goals from the goal heatmap (the MoSA setting: no TTST, "
-     "no CWS) and decodes a trajectory for each."),
-    ("code", "with torch.no_grad():\n    prediction = model.predict(scene, observed_maps, generator=torch.Generator().manual_seed(0))\n"
-     "prediction.trajectories.shape, prediction.goals.shape"),
+    ("code", """model.save_pretrained(work / "cyclist")
+print(sorted(p.name for p in (work / "cyclist").iterdir()))
+reloaded = PeftModel.from_pretrained(YNet.from_pretrained(work / "base").eval(), work / "cyclist")
+with torch.no_grad():
+    reloaded_logits = reloaded(scene, observed_maps).goal_logits
+    merged = reloaded.merge_and_unload()
+    merged_logits = merged(scene, observed_maps).goal_logits
+print("reloaded equal:", torch.allclose(adapted_logits, reloaded_logits, atol=1e-5))
+print("merged equal:", torch.allclose(adapted_logits, merged_logits, atol=1e-4), type(merged).__name__)
+assert torch.allclose(adapted_logits, reloaded_logits, atol=1e-5)
+assert torch.allclose(adapted_logits, merged_logits, atol=1e-4) and type(merged) is YNet"""),
+    ("md", """## Two motion styles, one batch
+
+Load the cyclist adapter and a second one on one base; each sample of a batch names its adapter (`__base__`: none)."""),
+    ("code", """served = PeftModel.from_pretrained(YNet.from_pretrained(work / "base").eval(), work / "cyclist", adapter_name="cyclist")
+served.add_adapter("truck", MoSAConfig(r=1, groups=["encoder"]))
+with torch.no_grad():
+    with served.mixed_adapter_batch(["cyclist", "truck", "__base__"]):
+        mixed = served(scene, observed_maps).goal_logits
+assert torch.allclose(mixed[0], adapted_logits[0], atol=1e-5)  # the cyclist adapter
+assert torch.allclose(mixed[2], base_logits[2], atol=1e-5)      # no adapter
+assert torch.allclose(mixed[1], base_logits[1], atol=1e-5)      # an untrained adapter: the base"""),
+    ("md", """## Sampling 20 futures
+
+`predict` draws 20 goals from the goal heatmap (the MoSA setting: no TTST, no CWS) and decodes a trajectory for each."""),
+    ("code", """with torch.no_grad():
+    prediction = model.predict(scene, observed_maps, generator=torch.Generator().manual_seed(0))
+print(tuple(prediction.trajectories.shape), tuple(prediction.goals.shape))
+assert prediction.trajectories.shape == (B, 20, 12, 2) and prediction.goals.shape == (B, 20, 2)"""),
 ]
 
 
@@ -69,32 +119,37 @@ DATA_TOUR = [
      "sorted(p.name for p in paths[\"sdd\"].iterdir())"),
     ("md", "Short-term windows (every 12th frame of the 30 fps video, 8 observed + 12 future positions), per scene and label."),
     ("code", "windows = sdd.load_windows(paths[\"sdd\"], cache_dir=None)\nprint(len(windows), \"windows\")\n"
-     "for (scene, label), n in sorted(windows.counts().items()):\n    print(f\"{scene:>16} {label:<11} {n}\")"),
+     "for (scene, label), n in sorted(windows.counts().items()):\n    print(f\"{scene:>16} {label:<11} {n}\")\n"
+     "assert windows.xy.shape[1:] == (20, 2) and {\"Pedestrian\", \"Biker\"} <= set(windows.label)"),
     ("code", "speeds = {label: windows.avg_speed[windows.label == label].mean() for label in (\"Pedestrian\", \"Biker\")}\n"
-     "print({k: round(float(v), 2) for k, v in speeds.items()}, \"px/frame: the style shift the adapters must learn\")"),
+     "print({k: round(float(v), 2) for k, v in speeds.items()}, \"px/frame: the style shift the adapters must learn\")\n"
+     "assert speeds[\"Biker\"] > 1.5 * speeds[\"Pedestrian\"]"),
     ("md", "## Samples and batches\n\nScene maps come from the label masks (one-hot over 6 classes) at resize 0.25; "
      "crop mode cuts a 128×128 window around the last observed position."),
     ("code", "bikers = np.flatnonzero(windows.label == \"Biker\")[:8]\n"
      "scene_maps = SceneMaps.sdd(paths[\"sdd\"], windows.scene_id[bikers], resize_factor=0.25)\n"
      "dataset = TrajectoryDataset(windows, scene_maps, indices=bikers, crop_size=128)\n"
      "batch = TrajectoryCollator(template_size=256)([dataset[i] for i in range(4)])\n"
+     "assert set(batch) == {\"scene\", \"observed_maps\", \"observed\", \"future\", \"pixel_scale\", \"sample_id\"}\n"
      "{key: tuple(value.shape) for key, value in batch.items()}"),
-    ("code", "import matplotlib\nmatplotlib.use(\"Agg\")\nimport matplotlib.pyplot as plt\n\n"
+    ("code", "%matplotlib inline\nimport matplotlib.pyplot as plt\n\n"
      "fig, axes = plt.subplots(1, 2, figsize=(8, 4))\naxes[0].imshow(batch[\"scene\"][0].argmax(0), cmap=\"tab10\")\n"
      "axes[0].plot(*batch[\"observed\"][0].T, \"w.-\", label=\"observed\")\naxes[0].plot(*batch[\"future\"][0].T, \"r.-\", label=\"future\")\n"
      "axes[0].legend(); axes[0].set_title(\"semantic crop\")\naxes[1].imshow(batch[\"observed_maps\"][0, -1]); axes[1].set_title(\"last observed distance map\")\n"
-     "fig.tight_layout()"),
+     "fig.tight_layout()\nplt.show()\nassert batch[\"scene\"].shape == (4, 6, 128, 128) and batch[\"observed_maps\"].shape == (4, 8, 128, 128)"),
     ("md", "## Real data\n\nThe same reader on the real SDD videos, and a Level 5 raster (skipped when the data is absent)."),
     ("code", "data_root = Path(os.environ.get(\"PEFT_MOTION_DATA_ROOT\", \"../../shared/data\"))\n"
      "if (data_root / \"sdd\").is_dir():\n    real = sdd.load_windows(data_root / \"sdd\", scenes=[\"deathCircle\"], cache_dir=None)\n"
      "    print(len(real), \"real deathCircle windows:\", dict(zip(*np.unique(real.label, return_counts=True))))\n"
+     "    assert len(real) > 0 and set(real.scene_id) == {\"deathCircle_2\"}\n"
      "else:\n    print(f\"no SDD data under {data_root} (set PEFT_MOTION_DATA_ROOT)\")"),
     ("code", "zarr_path = data_root / \"l5\" / \"single_scene.zarr\"\nif zarr_path.is_dir():\n"
      "    import warnings\n    from peft_motion.data.l5 import L5RasterDataset\n\n    with warnings.catch_warnings():\n"
      "        warnings.simplefilter(\"ignore\")  # no semantic map here: zeros, with a warning\n"
      "        item = L5RasterDataset(zarr_path, history_num_frames=0)[50]\n"
      "    print({k: tuple(v.shape) for k, v in item.items() if hasattr(v, \"shape\")})\n"
-     "    plt.figure(figsize=(3, 3)); plt.imshow(item[\"image\"][3:].sum(0)); plt.title(\"agents + ego boxes\")\n"
+     "    assert item[\"image\"].shape[-2:] == (224, 224) and item[\"image\"].sum() > 0\n"
+     "    plt.figure(figsize=(3, 3)); plt.imshow(item[\"image\"][3:].sum(0)); plt.title(\"agents + ego boxes\"); plt.show()\n"
      "else:\n    print(f\"no Level 5 scene under {data_root}\")"),
 ]
 
@@ -121,7 +176,8 @@ FEW_SHOT = [
      "    full: {{learning_rate: 5.0e-5}}\n    mosa: {{learning_rate: 3.0e-3, r: 3}}\n"
      "evaluation:\n  num_samples: 20\n  num_rounds: 1\n  plot_scenes: 2\n\"\"\"\n"
      "(work / \"tutorial.yaml\").write_text(config_text)\nconfig = load_experiment_config(work / \"tutorial.yaml\")"),
-    ("code", "result = run_benchmark(config)\nprint(result.markdown)"),
+    ("code", "result = run_benchmark(config)\nprint(result.markdown)\n"
+     "assert \"| mosa |\" in result.markdown and \"| full |\" in result.markdown and \"generalization\" in result.markdown"),
     ("md", "Each run is one line of `results.jsonl`; running the benchmark again skips the runs already there."),
     ("code", "lines = result.results.read_text().splitlines()\nprint(len(lines), \"runs logged\")\n"
      "again = run_benchmark(config)\nassert len(again.results.read_text().splitlines()) == len(lines)"),
@@ -130,7 +186,8 @@ FEW_SHOT = [
      "from peft_motion.training.data import build_experiment_data\nfrom peft_motion.training.experiment import model_config\n\n"
      "data = build_experiment_data(config, model_config(config))\n"
      "adapted = config.output_dir / \"runs\" / \"mosa\" / \"n10\" / \"seed1\" / \"model\"\n"
-     "Image(str(plot_adaptation(config, data, adapted, work / \"mosa.png\", label=\"mosa, N=10\")))"),
+     "plot = plot_adaptation(config, data, adapted, work / \"mosa.png\", label=\"mosa, N=10\")\n"
+     "assert plot.stat().st_size > 10_000\nImage(str(plot))"),
 ]
 
 

@@ -271,6 +271,10 @@ def adapt(
     model_dir = run_dir / "model"
     trainer.save_model(str(model_dir))
     if trainer.is_world_process_zero():
+        from peft_motion.tuners.cards import write_adapter_card
+
+        write_adapter_card(model_dir, metrics=metrics, trainable=int(summary.trainable))  # no-op for whole models
+    if trainer.is_world_process_zero():
         for checkpoint in run_dir.glob("checkpoint-*"):
             shutil.rmtree(checkpoint, ignore_errors=True)
     return AdaptationResult(

@@ -1,7 +1,11 @@
 """PEFT methods of peft_motion: MoSA and the parallel-adapter (PA) baseline; importing registers both."""
 
+from .cards import install_card_hook
 from .mosa import MoSAConfig, MoSAModel
 from .parallel import ParallelConfig, ParallelModel
+
+
+install_card_hook()
 
 
 __all__ = ["MoSAConfig", "MoSAModel", "ParallelConfig", "ParallelModel"]

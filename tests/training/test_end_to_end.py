@@ -106,3 +106,15 @@ def test_pretrain_augment_option_gives_eight_rotated_and_flipped_copies(tiny_exp
     assert len(augmented_data.source_train) == 8 * len(plain_data.source_train)
     assert len(augmented_data.source_val) == len(plain_data.source_val)  # validation is never augmented
     assert len(augmented_data.target_subset(4, 1)) == 4  # nor is adaptation
+
+
+def test_cli_adapter_card_is_portable_and_carries_metrics(tiny_experiment, capsys):
+    out = tiny_experiment.parent / "out"
+    assert main(["pretrain", str(tiny_experiment)]) == 0
+    assert main(["adapt", str(tiny_experiment), "--method", "mosa", "--r", "1", "--n-target", "4"]) == 0
+    card = (out / "adapt" / "mosa" / "n4" / "seed1" / "model" / "README.md").read_text()
+    front = card.split("---")[1]
+    assert "library_name: peft" in front and "- mosa" in front and "- peft_motion" in front
+    assert "- trajectory-forecasting" in front and "base_model" not in front  # a local base: no path recorded
+    assert str(tiny_experiment.parent) not in card and "/tmp" not in card and "More Information Needed" not in card
+    assert "import peft_motion" in card and "import_allowlist" in card and "| min_ade_5 |" in card

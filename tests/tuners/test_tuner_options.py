@@ -92,3 +92,23 @@ def test_saving_a_wrapped_ynet_saves_its_base_weights_with_a_warning(tmp_path):
     model.merge_adapter()
     with pytest.raises(ValueError, match="adapters are merged"):
         ynet.save_pretrained(tmp_path / "merged")
+
+
+def test_save_pretrained_writes_the_package_card_with_a_portable_base_name(tmp_path, monkeypatch):
+    from peft_motion import YNet, YNetConfig, zoo
+    from peft_motion.tuners.cards import portable_base_name
+
+    channels = {"encoder_channels": [4, 4, 8, 8, 8], "decoder_channels": [8, 8, 8, 4, 4]}
+    YNet(YNetConfig.from_preset("sdd_shortterm", **channels)).save_pretrained(tmp_path / "zoo" / "ynet_tiny")
+    monkeypatch.setenv(zoo.ZOO_ENV, str(tmp_path / "zoo"))
+    assert portable_base_name(str(tmp_path / "zoo" / "ynet_tiny")) == "ynet_tiny"
+    assert portable_base_name("someone/ynet-sdd") == "someone/ynet-sdd"
+    assert portable_base_name(str(tmp_path)) is None and portable_base_name(None) is None
+    model = get_peft_model(zoo.load("ynet_tiny"), MoSAConfig(r=1, groups=["encoder"]), adapter_name="cyclist")
+    model.add_adapter("skater", MoSAConfig(r=2, groups=["encoder"]))
+    model.save_pretrained(tmp_path / "adapters")
+    for name, rank in (("cyclist", 1), ("skater", 2)):
+        card = (tmp_path / "adapters" / name / "README.md").read_text()
+        assert "base_model: ynet_tiny" in card and str(tmp_path) not in card and f"| r | `{rank}` |" in card
+        assert 'peft_motion.zoo.load("ynet_tiny")' in card
+    assert "cyclist/README.md" in (tmp_path / "adapters" / "README.md").read_text()
