@@ -218,10 +218,26 @@ class MotionTrainer(Trainer):
         self.metric_names = tuple(f"min_{name}_{num_samples}" for name in ("ade", "fde", "joint_ade", "joint_fde"))
         if self.compute_metrics is None:
             self.compute_metrics = self.topk_metrics
+        self._check_arguments()
         # Heatmap targets have no token count: never pass num_items_in_batch to the model.
         self.model_accepts_loss_kwargs = False
         if self.args.disable_tqdm:  # quiet means quiet: no per-epoch log dicts either
             self.remove_callback(PrinterCallback)
+
+    def _check_arguments(self) -> None:
+        """Plain ``TrainingArguments`` work: the batch's metric keys are kept and ``future`` is the label."""
+        import warnings
+
+        if self.args.remove_unused_columns:
+            warnings.warn(
+                "MotionTrainer: remove_unused_columns=True would drop the batch keys the metrics need (observed, "
+                "pixel_scale, sample_id); setting it to False (motion_training_arguments() does this for you)",
+                stacklevel=3,
+            )
+            self.args.remove_unused_columns = False
+        if not self.args.label_names:
+            self.args.label_names = ["future"]
+            self.label_names = ["future"]
 
     def get_train_dataloader(self):
         if self.batching == "random":
@@ -256,48 +272,76 @@ class MotionTrainer(Trainer):
         return (outputs.loss, outputs) if return_outputs else outputs.loss
 
     def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
-        """Loss only, or K sampled futures per agent for ``num_rounds`` rounds scored as (B, rounds, metrics)."""
+        """Loss only, or the sampled forecasts and their ground truth.
+
+        Returns ``(None, (trajectories, goals), (future, pixel_scale, availability))``: ``trajectories
+        (B, K, T, 2)`` and ``goals (B, K, 2)`` in model pixels (with ``num_rounds > 1`` a rounds axis after B),
+        ``future (B, T, 2)`` in model pixels, ``pixel_scale (B,)`` to original units, ``availability (B, T)``
+        (all ones but for Level 5 targets). ``compute_metrics`` and ``Trainer.predict`` receive these.
+        """
         inputs = self._prepare_inputs(inputs)
         with torch.no_grad():
             if prediction_loss_only:
                 return self.compute_loss(model, inputs).detach(), None, None
-            errors = torch.stack([self._round_errors(model, inputs, r) for r in range(self.num_rounds)], dim=1)
-        return None, errors, inputs["sample_id"]
+            rounds = [self._forecast(model, inputs, r) for r in range(self.num_rounds)]
+        trajectories, goals = (torch.stack([r[i] for r in rounds], dim=1) for i in (0, 1))
+        if self.num_rounds == 1:
+            trajectories, goals = trajectories[:, 0], goals[:, 0]
+        return None, (trajectories, goals), self._ground_truth(inputs)
 
-    def _round_errors(self, model, inputs, round_index: int) -> torch.Tensor:
+    def _forecast(self, model, inputs, round_index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        model = self.accelerator.unwrap_model(model)
         if _is_planner_batch(inputs):
-            return self._planner_errors(model, inputs)
+            if self.num_samples != 1:
+                raise ValueError(
+                    f"a raster planner predicts one trajectory: num_samples must be 1, got {self.num_samples}"
+                )
+            with autocast(self.precision, self.args.device.type):
+                positions = model(image=inputs["image"]).positions.float()[:, None]
+            return positions, positions[:, :, -1]
         # Seeded by (seed, round, first window id): the same draws whatever the batch order or process count.
         generator = torch.Generator(device=inputs["scene"].device)
         generator.manual_seed(self.args.seed * 1_000_003 + round_index * 10_007 + int(inputs["sample_id"][0]))
-        prediction = self.accelerator.unwrap_model(model).predict(
+        prediction = model.predict(
             **{key: inputs[key] for key in _MODEL_INPUTS},
             observed=inputs["observed"],
             num_goals=self.num_samples,
             generator=generator,
             precision=self.precision,
         )
-        errors = topk_displacement_errors(
-            prediction.trajectories, prediction.goals, inputs["future"], pixel_scale=inputs["pixel_scale"]
-        )
-        return torch.stack([errors[name] for name in self.metric_names], dim=-1)
+        return prediction.trajectories, prediction.goals
 
-    def _planner_errors(self, model, inputs) -> torch.Tensor:
-        from peft_motion.training.l5 import open_loop_errors
-
-        if self.num_samples != 1:
-            raise ValueError(
-                f"a raster planner predicts one trajectory: num_samples must be 1, got {self.num_samples}"
-            )
-        with autocast(self.precision, self.args.device.type):
-            positions = self.accelerator.unwrap_model(model)(image=inputs["image"]).positions
-        ade, fde = open_loop_errors(positions, inputs["target_positions"], inputs["target_availabilities"])
-        return torch.stack([ade, fde, ade, fde], dim=-1)  # with one prediction the joint best-of-1 is the same
+    @staticmethod
+    def _ground_truth(inputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        if _is_planner_batch(inputs):
+            future = inputs["target_positions"]
+            return future, torch.ones(len(future), device=future.device), inputs["target_availabilities"].float()
+        future = inputs["future"]
+        return future, inputs["pixel_scale"], torch.ones(future.shape[:2], device=future.device)
 
     def topk_metrics(self, eval_prediction) -> dict[str, float]:
-        """Mean over agents and rounds of each top-K error (``compute_metrics`` default)."""
-        errors = np.asarray(eval_prediction.predictions, dtype=np.float64)  # (N, rounds, metrics)
-        return dict(zip(self.metric_names, errors.mean(axis=(0, 1)).tolist()))
+        """Mean over agents, then rounds, of each top-K error in original units (``compute_metrics`` default).
+
+        Heatmap forecasters: ``min_ade_K``, ``min_fde_K`` (the authors' convention: the FDE of the sampled goals) and
+        the joint best-of-K pair; the raster planner (K = 1): open-loop ADE / FDE over the available steps.
+        """
+        from peft_motion.training.l5 import open_loop_errors
+
+        trajectories, goals = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.predictions)
+        future, pixel_scale, availability = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.label_ids)
+        if trajectories.ndim == 4:  # one round
+            trajectories, goals = trajectories[:, None], goals[:, None]
+        planner = not bool((availability == 1).all())
+        totals = dict.fromkeys(self.metric_names, 0.0)
+        for r in range(trajectories.shape[1]):
+            if planner:
+                ade, fde = open_loop_errors(trajectories[:, r, 0], future, availability)
+                errors = dict(zip(self.metric_names, (ade, fde, ade, fde)))
+            else:
+                errors = topk_displacement_errors(trajectories[:, r], goals[:, r], future, pixel_scale=pixel_scale)
+            for name in self.metric_names:
+                totals[name] += float(errors[name].double().mean()) / trajectories.shape[1]
+        return totals
 
     def create_scheduler(self, num_training_steps: int, optimizer: torch.optim.Optimizer | None = None):
         if self.lr_scheduler is None:

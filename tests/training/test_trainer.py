@@ -1,5 +1,6 @@
 """MotionTrainer on a tiny real Y-Net: schedules, selection on validation ADE, resume, PEFT, determinism."""
 
+import numpy as np
 import pytest
 import torch
 from transformers import TrainerCallback
@@ -202,3 +203,50 @@ def test_bf16_training_and_evaluation_stay_close_to_fp32(tiny_setup, tmp_path):
     assert eval16["eval_min_ade_5"] == pytest.approx(eval32["eval_min_ade_5"], rel=0.1)
     with pytest.raises(ValueError, match="precision"):
         _trainer(config, data, tmp_path / "bad", precision="half", **plain)
+
+
+def test_plain_training_arguments_work_and_predict_returns_forecasts(tiny_setup, tmp_path):
+    from transformers import TrainingArguments
+
+    config, data = tiny_setup
+    args = TrainingArguments(str(tmp_path), num_train_epochs=1, per_device_train_batch_size=4, report_to="none")
+    with pytest.warns(UserWarning, match="remove_unused_columns=True would drop"):
+        trainer = MotionTrainer(
+            model=new_model(config),
+            args=args,
+            train_dataset=data.target_subset(8, 1),
+            eval_dataset=data.target_val,
+            data_collator=data.collator,
+            num_samples=5,
+        )
+    trainer.train()
+    metrics = trainer.evaluate()
+    assert {"eval_min_ade_5", "eval_min_fde_5"} <= set(metrics)
+    output = trainer.predict(data.target_test)
+    trajectories, goals = output.predictions
+    future, pixel_scale, availability = output.label_ids
+    n = len(data.target_test)
+    assert trajectories.shape == (n, 5, 12, 2) and goals.shape == (n, 5, 2) and future.shape == (n, 12, 2)
+    assert pixel_scale.shape == (n,) and (availability == 1).all()
+    # the metrics are those of the returned forecasts
+    ade = np.linalg.norm(trajectories - future[:, None], axis=-1).mean(-1).min(-1) * pixel_scale
+    assert output.metrics["test_min_ade_5"] == pytest.approx(ade.mean(), rel=1e-5)
+
+
+def test_compute_metrics_receives_forecasts_and_futures_per_round(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    seen = {}
+
+    def compute_metrics(eval_prediction):
+        seen["predictions"] = [np.asarray(x).shape for x in eval_prediction.predictions]
+        seen["labels"] = [np.asarray(x).shape for x in eval_prediction.label_ids]
+        return {"custom": 1.0}
+
+    plain = {"eval_strategy": "no", "load_best_model_at_end": False}
+    trainer = _trainer(config, data, tmp_path, epochs=1, **plain)
+    trainer.compute_metrics = compute_metrics
+    trainer.num_rounds = 2
+    assert trainer.evaluate(data.target_val)["eval_custom"] == 1.0
+    n = len(data.target_val)
+    assert seen["predictions"] == [(n, 2, 5, 12, 2), (n, 2, 5, 2)]
+    assert seen["labels"] == [(n, 12, 2), (n,), (n, 12)]

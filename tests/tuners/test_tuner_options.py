@@ -80,7 +80,9 @@ def test_saving_a_wrapped_ynet_saves_its_base_weights_with_a_warning(tmp_path):
     from peft_motion import MoSAConfig, YNet, YNetConfig
 
     torch.manual_seed(0)
-    ynet = YNet(YNetConfig.from_preset("sdd_shortterm", encoder_channels=[4, 4, 8, 8, 8], decoder_channels=[8, 8, 8, 4, 4]))
+    ynet = YNet(
+        YNetConfig.from_preset("sdd_shortterm", encoder_channels=[4, 4, 8, 8, 8], decoder_channels=[8, 8, 8, 4, 4])
+    )
     base_state = {k: v.clone() for k, v in ynet.state_dict().items()}
     model = get_peft_model(ynet, MoSAConfig(r=1, groups=["encoder"]))
     with pytest.warns(UserWarning, match="wrapped by PEFT; saving its base weights without the adapters"):
