@@ -20,7 +20,7 @@ def tiny_zoo(tmp_path, monkeypatch):
 
 
 def test_list_and_load(tiny_zoo):
-    root, trained = tiny_zoo
+    _, trained = tiny_zoo
     assert zoo.list() == ["ynet_sdd_longterm", "ynet_sdd_trajnet"]
     assert zoo.list(trained=True) == ["ynet_sdd_trajnet"]
     loaded = zoo.load("ynet_sdd_trajnet")
