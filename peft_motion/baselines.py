@@ -16,7 +16,10 @@ import torch
 from .metrics import topk_displacement_errors
 
 
-__all__ = ["constant_velocity", "constant_velocity_errors"]
+__all__ = ["CV_FAN", "constant_velocity", "constant_velocity_errors"]
+
+CV_FAN = {"angle_spread": 30.0, "speed_spread": 0.5}
+"""The spread of the K-guess constant velocity in the tables: headings within ±30°, speeds within ±50 %."""
 
 
 def constant_velocity(
@@ -26,7 +29,7 @@ def constant_velocity(
 
     With ``num_samples > 1`` the K guesses are the velocity rotated by angles on an even grid over
     ``[-angle_spread, angle_spread]`` degrees, crossed with speed factors over ``[1 - speed_spread, 1 + speed_spread]``
-    (as square a grid as K allows; the unrotated, unscaled guess is always one of them).
+    (odd counts, as square a grid as K allows, the K guesses nearest the centre; the plain guess is one of them).
     """
     observed = torch.as_tensor(observed, dtype=torch.float32)
     if observed.ndim != 3 or observed.shape[-1] != 2 or observed.shape[1] < 2:
@@ -35,7 +38,9 @@ def constant_velocity(
         raise ValueError(f"constant_velocity: num_samples and pred_len must be >= 1, got {num_samples}, {pred_len}")
     last, velocity = observed[:, -1], observed[:, -1] - observed[:, -2]
     speeds = max(1, round(math.sqrt(num_samples))) if speed_spread else 1
+    speeds -= 1 - speeds % 2  # odd counts: the grids hold the unrotated, unscaled guess
     angles = math.ceil(num_samples / speeds)
+    angles += 1 - angles % 2
     grid = [(a, s) for s in _symmetric(speed_spread, speeds) for a in _symmetric(math.radians(angle_spread), angles)]
     grid = sorted(grid, key=lambda pair: (abs(pair[0]) + abs(pair[1]), pair))[:num_samples]
     angle = torch.tensor([a for a, _ in grid])

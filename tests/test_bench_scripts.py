@@ -61,3 +61,18 @@ def test_bench_data_reads_a_generated_sdd_tree_cold_and_cached(generated_sdd):
             rf"^{re.escape(horizon)}: \d+ windows \| cold .* cached/cold speed-up x\d", out, re.MULTILINE
         ), out
     assert re.search(r"^whole-scene batches of 8 .*samples/s", out, re.MULTILINE), out
+
+
+def test_bench_precision_reports_fp32_and_bf16_with_the_matmul_peak():
+    out = run_bench(
+        "bench_precision.py", "--sizes", "32x32", "--batch", "1", "--repeats", "1", "--gemm", "128", "--threads", "1"
+    )
+    assert re.search(r"matmul peak \(128\^2\): fp32 \d+ GFLOP/s, bf16 \d+ GFLOP/s", out)
+    rows = [row.split() for row in out.splitlines() if row.startswith(("ynet ", "ynet_mod "))]
+    assert [(row[0], row[1]) for row in rows] == [
+        ("ynet", "full"),
+        ("ynet", "mosa"),
+        ("ynet_mod", "full"),
+        ("ynet_mod", "mosa"),
+    ]
+    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-1].endswith("%") for row in rows)

@@ -71,3 +71,18 @@ def test_shape_errors_name_the_argument(pred, gt, message):
 def test_non_array_input_is_rejected():
     with pytest.raises(TypeError, match="pred"):
         min_ade_k([[1, 2]], GT)
+
+
+def test_constant_velocity_extrapolates_the_last_step_and_fans_k_guesses():
+    from peft_motion.baselines import constant_velocity
+
+    observed = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [3.0, 1.0]]])
+    one = constant_velocity(observed, pred_len=3)
+    torch.testing.assert_close(one, torch.tensor([[[[5.0, 2.0], [7.0, 3.0], [9.0, 4.0]]]]))
+    fan = constant_velocity(observed, pred_len=3, num_samples=20, angle_spread=30, speed_spread=0.5)
+    assert fan.shape == (1, 20, 3, 2)
+    assert any(torch.allclose(guess, one[0, 0]) for guess in fan[0])  # the plain guess is one of them
+    speeds = torch.linalg.vector_norm(fan[0, :, 0] - observed[0, -1], dim=-1) / 5**0.5
+    assert speeds.min() == pytest.approx(0.5) and speeds.max() == pytest.approx(1.5)
+    with pytest.raises(ValueError, match=r"observed must be \(B, T_obs >= 2, 2\)"):
+        constant_velocity(torch.zeros(1, 1, 2), 3)

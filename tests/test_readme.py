@@ -10,7 +10,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_readme_python_blocks_run_as_written(tmp_path):
-    blocks = re.findall(r"```python\n(.*?)```", (REPO / "README.md").read_text(), flags=re.S)
+    blocks = re.findall(r"```python\n(.*?)```", (REPO / "README.md").read_text(), flags=re.DOTALL)
     assert blocks, "the README has no Python block"
     script = tmp_path / "readme.py"
     script.write_text("\n".join(blocks) + "\nprint('README OK')\n")

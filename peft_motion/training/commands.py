@@ -166,6 +166,13 @@ def _evaluate(args) -> int:
     out = args.out or _evaluation_path(config, args.checkpoint, args.split, model)
     trainer = evaluation_trainer(model, config, data.collator, out.parent / f".work_{out.stem}", seed=args.seed)
     metrics = evaluate(trainer, dataset, config.evaluation.num_rounds)
+    from peft_motion.baselines import CV_FAN, constant_velocity_errors
+
+    k = config.evaluation.num_samples
+    baselines = {
+        "constant_velocity": constant_velocity_errors(data.windows, dataset.indices),
+        f"constant_velocity_fan_{k}": constant_velocity_errors(data.windows, dataset.indices, k, **CV_FAN),
+    }
     record = {
         "checkpoint": str(args.checkpoint),
         "split": args.split,
@@ -174,6 +181,7 @@ def _evaluate(args) -> int:
         "precision": trainer.precision,
         "num_rounds": config.evaluation.num_rounds,
         **metrics,
+        "baselines": baselines,
     }
     save_json(out, record)
     print(json.dumps(record, indent=2))

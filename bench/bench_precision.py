@@ -1,0 +1,131 @@
+"""Training-step cost in fp32 and bf16 (CPU autocast on AMX) in one run, with the machine's matmul peak beside it.
+
+For every (model, method, canvas, layout) case, a training step (forward + backward + Adam, batch 10 agents of one
+scene, the package's ``peft_motion.precision.autocast`` around the forward) is timed in ``fp32`` and ``bf16``
+alternately, so both see the same machine state; the report gives seconds per step, samples per second, the
+``bf16 / fp32`` speed-up, the step's FLOPs (``torch.utils.flop_counter``, counted once per case) as achieved
+GFLOP/s, and that as a fraction of the matmul peak of the same precision, measured first in the same run
+(``--gemm`` square matrices). ``128x128`` is the TrajNet pretraining crop; ``256x256`` and ``416x512`` (a whole SDD
+scene at resize 0.25) the adaptation canvases.
+
+    python bench/bench_precision.py [--models ynet ynet_mod] [--methods full mosa] [--sizes 128x128 256x256 416x512]
+        [--layouts channels_last] [--batch 10] [--repeats 3] [--threads N] [--gemm 2048]
+
+Wall-clock medians after one warm-up step; run it on a quiet machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from peft import get_peft_model
+from torch.utils.flop_counter import FlopCounterMode
+
+from peft_motion import MoSAConfig, YNet, YNetConfig, YNetMod, YNetModConfig
+from peft_motion.precision import autocast, native_bf16
+
+
+PRECISIONS = ("fp32", "bf16")
+MODELS = {"ynet": (YNet, YNetConfig, ["encoder"]), "ynet_mod": (YNetMod, YNetModConfig, ["agent"])}
+
+
+def matmul_peak(size: int, dtype: torch.dtype, repeats: int = 5) -> float:
+    """Best GFLOP/s of a ``size x size`` matmul in ``dtype``."""
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+    a @ b
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - start)
+    return 2 * size**3 / best / 1e9
+
+
+def build(model_name: str, method: str, layout: str):
+    model_cls, config_cls, groups = MODELS[model_name]
+    torch.manual_seed(0)
+    model = model_cls(config_cls.from_preset("sdd_shortterm"))
+    if layout == "channels_last":
+        model.to(memory_format=torch.channels_last)
+    if method == "mosa":
+        model = get_peft_model(model, MoSAConfig(r=1, groups=groups))
+    model.train()
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-5)
+    return model, optimizer
+
+
+def make_batch(config, batch: int, height: int, width: int) -> dict[str, torch.Tensor]:
+    generator = torch.Generator().manual_seed(0)
+    scene = torch.rand(1, config.semantic_classes, height, width, generator=generator)
+    observed_maps = torch.rand(batch, config.obs_len, height, width, generator=generator) * 2
+    future = torch.rand(batch, config.pred_len, 2, generator=generator) * torch.tensor([width - 1.0, height - 1.0])
+    return {"scene": scene, "observed_maps": observed_maps, "future": future}
+
+
+def step(model, optimizer, batch, precision: str) -> None:
+    optimizer.zero_grad(set_to_none=True)
+    with autocast(precision):
+        loss = model(**batch).loss
+    loss.backward()
+    optimizer.step()
+
+
+def time_case(model_name, method, height, width, layout, batch_size, repeats) -> dict:
+    model, optimizer = build(model_name, method, layout)
+    batch = make_batch(model.config, batch_size, height, width)
+    with FlopCounterMode(display=False) as counter:
+        step(model, optimizer, batch, "fp32")
+    flops = counter.get_total_flops()
+    for precision in PRECISIONS:  # warm-up
+        step(model, optimizer, batch, precision)
+    times = {precision: [] for precision in PRECISIONS}
+    for _ in range(repeats):
+        for precision in PRECISIONS:
+            start = time.perf_counter()
+            step(model, optimizer, batch, precision)
+            times[precision].append(time.perf_counter() - start)
+    return {"flops": flops, **{p: statistics.median(t) for p, t in times.items()}}
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    parser.add_argument("--methods", nargs="+", default=["full", "mosa"], choices=["full", "mosa"])
+    parser.add_argument("--sizes", nargs="+", default=["128x128", "256x256", "416x512"])
+    parser.add_argument("--layouts", nargs="+", default=["channels_last"], choices=["contiguous", "channels_last"])
+    parser.add_argument("--batch", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--gemm", type=int, default=2048, help="side of the square matmuls that measure the peak")
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    print(f"threads {torch.get_num_threads()}, native bf16: {native_bf16('cpu')}")
+    peak = {"fp32": matmul_peak(args.gemm, torch.float32), "bf16": matmul_peak(args.gemm, torch.bfloat16)}
+    print(f"matmul peak ({args.gemm}^2): fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s")
+    header = (
+        f"{'model':<9}{'method':<7}{'canvas':<9}{'layout':<15}{'GFLOP':>7}"
+        f"{'fp32 s':>9}{'bf16 s':>9}{'fp32 /s':>9}{'bf16 /s':>9}{'bf16 x':>8}{'fp32 %pk':>10}{'bf16 %pk':>10}"
+    )
+    print(header)
+    for model_name in args.models:
+        for method in args.methods:
+            for size in args.sizes:
+                height, width = (int(v) for v in size.split("x"))
+                for layout in args.layouts:
+                    r = time_case(model_name, method, height, width, layout, args.batch, args.repeats)
+                    gflop = r["flops"] / 1e9
+                    print(
+                        f"{model_name:<9}{method:<7}{size:<9}{layout:<15}{gflop:>7.0f}"
+                        f"{r['fp32']:>9.3f}{r['bf16']:>9.3f}{args.batch / r['fp32']:>9.2f}{args.batch / r['bf16']:>9.2f}"
+                        f"{r['fp32'] / r['bf16']:>8.2f}{100 * gflop / r['fp32'] / peak['fp32']:>9.1f}%"
+                        f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%",
+                        flush=True,
+                    )
+
+
+if __name__ == "__main__":
+    main()
