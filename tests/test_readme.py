@@ -14,7 +14,9 @@ def test_readme_python_blocks_run_as_written(tmp_path):
     assert blocks, "the README has no Python block"
     script = tmp_path / "readme.py"
     script.write_text("\n".join(blocks) + "\nprint('README OK')\n")
-    done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "README OK" in done.stdout
     assert "trainable params: 8,190" in done.stdout
