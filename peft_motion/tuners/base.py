@@ -162,6 +162,19 @@ class AdditiveTunerLayer(BaseTunerLayer):
         self.base_layer = base_layer
         self._disable_adapters = False
         self.merged_adapters = []
+        # PEFT's layer attributes (LoRA keeps them): features of a Linear, channels of a Conv2d
+        base = base_layer.get_base_layer() if isinstance(base_layer, BaseTunerLayer) else base_layer
+        if isinstance(base, nn.Conv2d):
+            self.in_features, self.out_features = base.in_channels, base.out_channels
+        elif isinstance(base, nn.Linear):
+            self.in_features, self.out_features = base.in_features, base.out_features
+
+    def supports_lora_conversion(self, adapter_name: str = "default") -> bool:
+        """Additive: ``W' = W + get_delta_weight(adapter)``, so PEFT's ``convert_to_lora`` can take it."""
+        return True
+
+    def _get_additive_delta(self, adapter_name: str = "default") -> torch.Tensor:
+        return self.get_delta_weight(adapter_name)
 
     @property
     def _adapter_container(self):
@@ -239,8 +252,8 @@ class AdditiveTunerLayer(BaseTunerLayer):
             x = x.expand(len(adapter_names), *x.shape[1:])
         if len(adapter_names) != x.shape[0]:
             raise ValueError(
-                f"`adapter_names` names {len(adapter_names)} samples but this layer's input has batch size "
-                f"{x.shape[0]}; give one adapter name (or '__base__') per sample."
+                "Length of `adapter_names` should be the same as the number of inputs, but got "
+                f"{len(adapter_names)} and {x.shape[0]} respectively (give one adapter name, or '__base__', per sample)."
             )
         result = self.base_layer(x)
         for adapter in sorted(set(adapter_names) & set(self._adapter_container)):
@@ -257,13 +270,18 @@ class AdditiveTunerLayer(BaseTunerLayer):
         if adapter_names is not None:
             if self.merged:
                 raise ValueError(
-                    "Cannot pass `adapter_names` when there are merged adapters; call `unmerge_adapter()`."
+                    "Cannot pass `adapter_names` when there are merged adapters, please call `unmerge_adapter` first."
                 )
             return self._mixed_batch_forward(x, adapter_names)
         adapters = [a for a in self.active_adapters if a in self._adapter_container]
         if self.merged or not adapters:
             return self.base_layer(x)
         return self._adapted_forward(x, adapters)
+
+
+class UnsupportedTargetError(TypeError, ValueError):
+    """A target layer of a type the method cannot adapt (PEFT raises ``ValueError`` here, earlier versions of this
+    package ``TypeError``: both catch it)."""
 
 
 def _adapter_names_pre_forward_hook(module, args, kwargs, adapter_names):
@@ -335,10 +353,11 @@ class AdditiveTuner(BaseTuner):
         for layer_type, layer_cls in self.layers_mapping.items():
             if isinstance(target, layer_type):
                 return layer_cls
-        supported = ", ".join(t.__name__ for t in self.layers_mapping)
-        raise TypeError(
-            f"{self.prefix.rstrip('_').upper()} cannot adapt {key!r} ({type(target).__name__}); supported layer "
-            f"types: {supported}. Narrow `target_modules`/`groups` or add it to `exclude_modules`."
+        supported = ", ".join(f"`torch.nn.{t.__name__}`" for t in self.layers_mapping)
+        raise UnsupportedTargetError(
+            f"Target module {target} is not supported. Currently, only the following modules are supported: "
+            f"{supported}. ({self.prefix.rstrip('_').upper()} cannot adapt {key!r}: narrow `target_modules`/`groups` "
+            "or add it to `exclude_modules`.)"
         )
 
     def _create_and_replace(self, peft_config, adapter_name, target, target_name, parent, current_key, **kwargs):

@@ -8,7 +8,7 @@ import torch.nn.functional as F
 from peft import get_peft_model
 from torch import nn
 
-from peft_motion import MoSAConfig
+from peft_motion import MoSAConfig, ParallelConfig
 from peft_motion.tuners.mosa.layer import Conv2d as MoSAConv2d
 from peft_motion.tuners.mosa.layer import Linear as MoSALinear
 
@@ -108,3 +108,23 @@ def test_safe_merge_refuses_a_broken_adapter():
     with pytest.raises(ValueError, match="NaN"):
         model.merge_adapter(safe_merge=True)
     assert torch.equal(layer.base_layer.weight, before)
+
+
+@pytest.mark.parametrize("config_cls", [MoSAConfig, ParallelConfig])
+def test_layers_expose_peft_feature_attributes_and_convert_to_lora(config_cls):
+    from peft.tuners.lora.conversion import convert_to_lora
+
+    from tuner_cases import TinyConv, TinyMLP
+
+    conv = get_peft_model(TinyConv(), config_cls(target_modules=["conv1", "conv2"], init_weights=False))
+    layer = conv.base_model.model.conv1
+    assert (layer.in_features, layer.out_features) == (3, 6) and layer.supports_lora_conversion()
+    assert conv.supports_lora_conversion()
+    if config_cls is MoSAConfig:
+        mlp = get_peft_model(TinyMLP(), MoSAConfig(r=2, target_modules=["lin0", "lin1"], init_weights=False))
+        assert (mlp.base_model.model.lin0.in_features, mlp.base_model.model.lin0.out_features) == (8, 16)
+        lora_config, state = convert_to_lora(mlp, rank=2)  # exact at the same rank for a Linear
+        delta = mlp.base_model.model.lin0.get_delta_weight("default")
+        a = next(v for k, v in state.items() if "lin0" in k and "lora_A" in k)
+        b = next(v for k, v in state.items() if "lin0" in k and "lora_B" in k)
+        torch.testing.assert_close(b @ a * lora_config.lora_alpha / lora_config.r, delta, rtol=1e-4, atol=1e-5)
