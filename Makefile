@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install lint bench clean
+.PHONY: demo test install lint bench peft-suite clean
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -28,6 +28,12 @@ bench: $(STAMP)
 	$(PY) bench/bench_ynet.py
 	$(PY) bench/bench_adapters.py
 	$(PY) bench/bench_data.py
+	$(PY) bench/bench_precision.py
+
+# PEFT's own custom-model suite with MoSA / PA rows (downloads the peft sdist; not part of `make test`).
+peft-suite: $(STAMP)
+	$(PIP) install -q diffusers datasets
+	$(PY) tests/compat/peft_suite.py --work .cache/peft_suite
 
 clean:
 	rm -rf $(VENV) .pytest_cache
