@@ -113,7 +113,6 @@ def test_safe_merge_refuses_a_broken_adapter():
 @pytest.mark.parametrize("config_cls", [MoSAConfig, ParallelConfig])
 def test_layers_expose_peft_feature_attributes_and_convert_to_lora(config_cls):
     from peft.tuners.lora.conversion import convert_to_lora
-
     from tuner_cases import TinyConv, TinyMLP
 
     conv = get_peft_model(TinyConv(), config_cls(target_modules=["conv1", "conv2"], init_weights=False))
