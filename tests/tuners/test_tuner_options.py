@@ -114,3 +114,61 @@ def test_save_pretrained_writes_the_package_card_with_a_portable_base_name(tmp_p
         assert "base_model: ynet_tiny" in card and str(tmp_path) not in card and f"| r | `{rank}` |" in card
         assert 'peft_motion.zoo.load("ynet_tiny")' in card
     assert "cyclist/README.md" in (tmp_path / "adapters" / "README.md").read_text()
+
+
+@pytest.mark.parametrize("conv_layout", ["kernel", "factorized"])
+def test_add_weighted_adapter_cat_blends_the_deltas_exactly(conv_layout):
+    from peft_motion.tuners.mosa.layer import MoSALayer
+
+    torch.manual_seed(0)
+    model = get_peft_model(
+        tiny_ynet(), MoSAConfig(r=1, groups=["encoder"], init_weights=False, conv_layout=conv_layout), "cyclist"
+    )
+    model.add_adapter(
+        "skater", MoSAConfig(r=2, mosa_alpha=4.0, groups=["encoder"], init_weights=False, conv_layout=conv_layout)
+    )
+    model.add_weighted_adapter(["cyclist", "skater"], [0.5, 0.25], "blend", combination_type="cat")
+    layers = [m for m in model.modules() if isinstance(m, MoSALayer)]
+    assert layers and all(m.r["blend"] == 3 for m in layers)
+    for layer in layers:
+        expected = 0.5 * layer.get_delta_weight("cyclist") + 0.25 * layer.get_delta_weight("skater")
+        torch.testing.assert_close(layer.get_delta_weight("blend"), expected, rtol=1e-5, atol=1e-6)
+    inputs = ynet_inputs(torch.Generator().manual_seed(0))
+    model.eval()
+    model.set_adapter("blend")
+    blended = model(*inputs).goal_logits
+    merged = model.merge_and_unload(adapter_names=["blend"])
+    torch.testing.assert_close(merged(*inputs).goal_logits, blended, rtol=1e-4, atol=1e-5)
+
+
+def test_add_weighted_adapter_linear_and_bad_requests():
+    torch.manual_seed(0)
+    model = get_peft_model(tiny_ynet(), MoSAConfig(r=2, groups=["encoder"], init_weights=False), "a")
+    model.add_adapter("b", MoSAConfig(r=2, groups=["encoder"], init_weights=False))
+    model.add_weighted_adapter(["a", "b"], [1.0, 1.0], "ab", combination_type="linear")
+    assert model.peft_config["ab"].r == 2
+    model.add_adapter("c", MoSAConfig(r=3, groups=["encoder"]))
+    with pytest.raises(ValueError, match="needs equal ranks"):
+        model.add_weighted_adapter(["a", "c"], [0.5, 0.5], "ac", combination_type="linear")
+    with pytest.raises(ValueError, match="unknown \\['zz'\\]"):
+        model.add_weighted_adapter(["a", "zz"], [0.5, 0.5], "azz")
+    model.add_adapter("d", MoSAConfig(r=1, groups=["stage0"]))
+    with pytest.raises(ValueError, match="differ in"):
+        model.add_weighted_adapter(["a", "d"], [0.5, 0.5], "ad")
+
+
+def test_add_weighted_adapter_cat_is_exact_on_fused_qkv_layers():
+    from tuner_cases import tiny_vit
+
+    from peft_motion.tuners.mosa.layer import Linear as MoSALinear
+
+    torch.manual_seed(0)
+    config = {"target_modules": ["qkv"], "init_weights": False}
+    model = get_peft_model(tiny_vit(), MoSAConfig(r=2, **config), "a")
+    model.add_adapter("b", MoSAConfig(r=1, **config))
+    model.add_weighted_adapter(["a", "b"], [0.3, 0.7], "ab")
+    layers = [m for m in model.modules() if isinstance(m, MoSALinear)]
+    assert layers and all(m.qkv_parts["ab"] == (0, 2) for m in layers)
+    for layer in layers:
+        expected = 0.3 * layer.get_delta_weight("a") + 0.7 * layer.get_delta_weight("b")
+        torch.testing.assert_close(layer.get_delta_weight("ab"), expected, rtol=1e-5, atol=1e-6)

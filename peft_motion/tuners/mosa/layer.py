@@ -61,6 +61,37 @@ class MoSALayer(AdditiveTunerLayer):
     def _update_layout(self, adapter_name: str, config: MoSAConfig) -> None:
         """Record layer-type specific per-adapter settings before the weights are created."""
 
+    def _rank_axes(self, adapter: str) -> tuple[tuple[int, ...], int, tuple[int, ...], int]:
+        """How to cut A and B into per-part rank blocks: (A block view, A rank axis, B block view, B rank axis)."""
+        a, b = self.mosa_A[adapter], self.mosa_B[adapter]
+        return (1, *a.shape), 1, (1, *b.shape), 2
+
+    @torch.no_grad()
+    def blend(self, target: str, adapters: list[str], weights: list[float], combination_type: str) -> None:
+        """Set adapter ``target`` (scaling 1) to the weighted blend of ``adapters`` (see ``add_weighted_adapter``)."""
+        present = [(name, w) for name, w in zip(adapters, weights) if name in self.mosa_A]
+        if not present:
+            return
+        a_parts, b_parts = [], []
+        for name, weight in present:
+            a_view, a_axis, b_view, b_axis = self._rank_axes(name)
+            a, b = self.mosa_A[name].view(a_view), self.mosa_B[name].view(b_view)
+            factor = weight * self.scaling[name]
+            if combination_type == "cat":
+                a_parts.append(a)
+                b_parts.append(b * factor)
+            else:  # LoRA's linear blend: sign on B, magnitude split between the factors
+                root = math.sqrt(abs(factor))
+                a_parts.append(a * root)
+                b_parts.append(b * root * math.copysign(1.0, factor))
+        if combination_type == "cat":
+            a_new, b_new = torch.cat(a_parts, dim=a_axis), torch.cat(b_parts, dim=b_axis)
+        else:
+            a_new, b_new = sum(a_parts), sum(b_parts)
+        self.mosa_A[target].data.copy_(a_new.reshape(self.mosa_A[target].shape))
+        self.mosa_B[target].data.copy_(b_new.reshape(self.mosa_B[target].shape))
+        self.scaling[target] = 1.0
+
     def _dropout_active(self, adapter: str) -> bool:
         dropout = self.mosa_dropout[adapter]
         return isinstance(dropout, nn.Dropout) and dropout.training
@@ -170,6 +201,12 @@ class Linear(nn.Module, MoSALayer):
 
     def _update_layout(self, adapter_name: str, config: MoSAConfig) -> None:
         self.qkv_parts[adapter_name] = self._parts(self.get_base_layer(), config, self.module_name)
+
+    def _rank_axes(self, adapter: str) -> tuple[tuple[int, ...], int, tuple[int, ...], int]:
+        if self.qkv_parts[adapter] is None:
+            return super()._rank_axes(adapter)
+        a, b, _ = self._part_blocks(adapter)
+        return tuple(a.shape), 1, tuple(b.shape), 2
 
     def _part_blocks(self, adapter: str) -> tuple[torch.Tensor, torch.Tensor, int]:
         """A as (P, r, in), B as (P, d, r), and the part width d."""
