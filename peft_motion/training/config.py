@@ -275,11 +275,40 @@ def _methods(values: Any, path: Path, model_type: str, pretrain_only: bool = Fal
     return specs
 
 
+def _number(path: Path, field_name: str, value, *, integer: bool = False, low=None, strict_low=None):
+    """``value`` as a checked int/float (YAML may give a string such as ``"1e-4"``); errors name the field."""
+    if isinstance(value, bool):
+        raise _fail(path, field_name, f"expected a number, got {value!r}")
+    if integer:
+        if not isinstance(value, int):
+            raise _fail(path, field_name, f"expected an integer, got {value!r}")
+    else:
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise _fail(path, field_name, f"expected a number, got {value!r}") from None
+    if low is not None and value < low:
+        raise _fail(path, field_name, f"expected a value >= {low}, got {value!r}")
+    if strict_low is not None and value <= strict_low:
+        raise _fail(path, field_name, f"expected a value > {strict_low}, got {value!r}")
+    return value
+
+
 def _check_train(config: TrainConfig, path: Path, prefix: str) -> None:
+    config.epochs = _number(path, f"{prefix}.epochs", config.epochs, strict_low=0)
+    config.batch_size = _number(path, f"{prefix}.batch_size", config.batch_size, integer=True, low=1)
+    config.max_steps = _number(path, f"{prefix}.max_steps", config.max_steps, integer=True, low=-1)
+    config.learning_rate = _number(path, f"{prefix}.learning_rate", config.learning_rate, strict_low=0)
+    config.lr_gamma = _number(path, f"{prefix}.lr_gamma", config.lr_gamma, strict_low=0)
+    if config.early_stop is not None:
+        config.early_stop = _number(path, f"{prefix}.early_stop", config.early_stop, integer=True, low=1)
+    if not isinstance(config.lr_milestones, tuple):
+        raise _fail(path, f"{prefix}.lr_milestones", f"expected a list of epochs, got {config.lr_milestones!r}")
+    config.lr_milestones = tuple(
+        _number(path, f"{prefix}.lr_milestones", m, strict_low=0) for m in config.lr_milestones
+    )
     if config.lr_schedule not in LR_SCHEDULES:
         raise _fail(path, f"{prefix}.lr_schedule", f"expected one of {list(LR_SCHEDULES)}, got {config.lr_schedule!r}")
-    if not isinstance(config.epochs, (int, float)) or config.epochs <= 0 or config.batch_size < 1:
-        raise _fail(path, prefix, f"epochs and batch_size must be >= 1, got {config.epochs} and {config.batch_size}")
     if config.batching not in BATCHINGS:
         raise _fail(path, f"{prefix}.batching", f"expected one of {list(BATCHINGS)}, got {config.batching!r}")
     if config.max_grad_norm is not None and not (
@@ -296,8 +325,6 @@ def _check_train(config: TrainConfig, path: Path, prefix: str) -> None:
             raise _fail(path, f"{prefix}.{name}", f"expected an integer >= {low}, got {value!r}")
     if not isinstance(config.selection_window, int) or config.selection_window < 1:
         raise _fail(path, f"{prefix}.selection_window", f"expected an integer >= 1, got {config.selection_window!r}")
-    for name in ("learning_rate", "lr_gamma"):
-        setattr(config, name, float(getattr(config, name)))
 
 
 def load_experiment_config(path: str | os.PathLike, overrides: dict | None = None) -> ExperimentConfig:
@@ -346,9 +373,9 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         pretrain=_build(PretrainConfig, raw.get("pretrain"), path, "pretrain"),
         adapt=_build(AdaptConfig, adapt_raw, path, "adapt", methods=methods),
         evaluation=_build(EvaluationConfig, raw.get("evaluation"), path, "evaluation"),
-        show_progress=bool(raw.get("show_progress", True)),
+        show_progress=_boolean(path, "show_progress", raw.get("show_progress", True)),
         torch_threads=raw.get("torch_threads"),
-        workers=int(raw.get("workers", 1)),
+        workers=_number(path, "workers", raw.get("workers", 1), integer=True, low=1),
         channels_last=raw.get("channels_last"),
         precision=raw.get("precision", "fp32"),
     )
@@ -358,6 +385,8 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
             "precision",
             f"expected one of {list(PRECISIONS)} (auto: bf16 where the CPU has it), got {config.precision!r}",
         )
+    if config.torch_threads is not None:
+        config.torch_threads = _number(path, "torch_threads", config.torch_threads, integer=True, low=1)
     if config.channels_last not in (None, True, False):
         raise _fail(
             path, "channels_last", f"expected true, false or null (null: on CPU), got {config.channels_last!r}"
@@ -367,6 +396,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     if config.data.dataset not in DATASETS:
         raise _fail(path, "data.dataset", f"expected one of {list(DATASETS)}, got {config.data.dataset!r}")
     _check_dataset_and_model(config)
+    _check_sections(config, raw)
     if config.data.segmentation is not None and not Path(config.data.segmentation).expanduser().is_file():
         raise _fail(path, "data.segmentation", f"segmentation checkpoint {config.data.segmentation} not found")
     if config.data.mode not in ("scene", "crop"):
@@ -378,7 +408,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     if not isinstance(config.data.crop_ahead, int) or config.data.crop_ahead < 0:
         raise _fail(path, "data.crop_ahead", f"expected an integer >= 0 (steps), got {config.data.crop_ahead!r}")
     if config.data.n_target_rule not in ("first", "random"):
-        raise _fail(path, "data.n_target_rule", f"expected 'first' or 'seed', got {config.data.n_target_rule!r}")
+        raise _fail(path, "data.n_target_rule", f"expected 'first' or 'random', got {config.data.n_target_rule!r}")
     if not config.adapt.n_target or min(config.adapt.n_target) < 1:
         raise _fail(path, "adapt.n_target", f"expected positive sample counts, got {config.adapt.n_target}")
     if config.pretrain.checkpoint is not None:
@@ -386,6 +416,90 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         if not (checkpoint / "config.json").is_file():
             raise _fail(path, "pretrain.checkpoint", f"{checkpoint} is not a saved model folder (no config.json)")
     return config
+
+
+def _boolean(path: Path, field_name: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise _fail(path, field_name, f"expected true or false, got {value!r}")
+    return value
+
+
+def _check_sections(config: ExperimentConfig, raw: dict) -> None:
+    """Types and ranges of the data, model, adapt and evaluation fields, and every method's options (MoSA's against
+    ``MoSAConfig``), so that a bad value stops the run before any pretraining."""
+    path, data = config.path, config.data
+    split = data.source_split
+    if not isinstance(split, tuple) or len(split) != 3:
+        raise _fail(path, "data.source_split", f"expected [train, val, test] fractions, got {split!r}")
+    split = tuple(_number(path, "data.source_split", v, low=0) for v in split)
+    if abs(sum(split) - 1) > 1e-6:
+        raise _fail(path, "data.source_split", f"the fractions must sum to 1, got {list(split)} (sum {sum(split):g})")
+    data.source_split = split
+    data.crop_size = _number(path, "data.crop_size", data.crop_size, integer=True, low=32)
+    if data.crop_size % 32:
+        raise _fail(path, "data.crop_size", f"expected a multiple of 32 (Y-Net's 5 poolings), got {data.crop_size}")
+    data.target_val = _number(path, "data.target_val", data.target_val, low=0)
+    data.split_seed = _number(path, "data.split_seed", data.split_seed, integer=True)
+    for name in ("source", "source_test", "target"):
+        if not isinstance(getattr(data, name), dict):
+            raise _fail(path, f"data.{name}", f"expected a mapping (a selection), got {getattr(data, name)!r}")
+    data.segmentation_trust_pickle = _boolean(path, "data.segmentation_trust_pickle", data.segmentation_trust_pickle)
+    config.pretrain.augment = _boolean(path, "pretrain.augment", config.pretrain.augment)
+    adapt = config.adapt
+    for name in ("n_target", "seeds"):
+        values = getattr(adapt, name)
+        if not isinstance(values, tuple) or (not values and (name == "n_target" or adapt.methods)):
+            raise _fail(path, f"adapt.{name}", f"expected a non-empty list, got {values!r}")
+        setattr(
+            adapt,
+            name,
+            tuple(_number(path, f"adapt.{name}", v, integer=True, low=1 if name == "n_target" else 0) for v in values),
+        )
+    evaluation = config.evaluation
+    for name in ("num_samples", "num_rounds", "val_rounds"):
+        setattr(evaluation, name, _number(path, f"evaluation.{name}", getattr(evaluation, name), integer=True, low=1))
+    evaluation.plot_scenes = _number(path, "evaluation.plot_scenes", evaluation.plot_scenes, integer=True, low=0)
+    _check_model_overrides(config)
+    _check_method_options(config)
+
+
+def _check_model_overrides(config: ExperimentConfig) -> None:
+    """Unknown ``model.overrides`` keys (a typo such as ``encoder_chanels``) are errors, not config attributes."""
+    from peft_motion.models.vit_l5 import ViTPlannerConfig
+    from peft_motion.models.ynet import YNetConfig, YNetModConfig
+
+    model = config.model
+    if not isinstance(model.overrides, dict):
+        raise _fail(config.path, "model.overrides", f"expected a mapping, got {model.overrides!r}")
+    config_cls = {"ynet": YNetConfig, "ynet_mod": YNetModConfig, "vit_planner": ViTPlannerConfig}[model.type]
+    known = set(config_cls().to_dict())
+    unknown = sorted(set(model.overrides) - known)
+    if unknown:
+        raise _fail(
+            config.path,
+            "model.overrides",
+            f"unknown {config_cls.__name__} fields {unknown}; valid: {sorted(k for k in known if not k.startswith('_'))}",
+        )
+
+
+def _check_method_options(config: ExperimentConfig) -> None:
+    """Each method's options must build its config (MoSA: ``MoSAConfig``, PA: ``ParallelConfig``) or be empty."""
+    from peft_motion import MoSAConfig, ParallelConfig
+
+    for spec in config.adapt.methods:
+        where = f"adapt.methods.{spec.name}"
+        _number(config.path, f"{where}.learning_rate", spec.learning_rate, strict_low=0)
+        options = {k: v for k, v in spec.options.items() if k not in ("extra_trainable", "adapter_name")}
+        if spec.method in ("mosa", "parallel"):
+            config_cls = MoSAConfig if spec.method == "mosa" else ParallelConfig
+            try:
+                config_cls(**options)
+            except (TypeError, ValueError) as error:
+                raise _fail(config.path, where, f"invalid {config_cls.__name__} options {options}: {error}") from None
+        elif set(options) - {"groups"}:
+            raise _fail(
+                config.path, where, f"method {spec.method!r} takes no options but groups, got {sorted(options)}"
+            )
 
 
 def _check_dataset_and_model(config: ExperimentConfig) -> None:

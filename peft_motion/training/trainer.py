@@ -274,10 +274,11 @@ class MotionTrainer(Trainer):
     def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
         """Loss only, or the sampled forecasts and their ground truth.
 
-        Returns ``(None, (trajectories, goals), (future, pixel_scale, availability))``: ``trajectories
+        Returns ``(None, (trajectories, goals), (future, pixel_scale, availability, sample_id))``: ``trajectories
         (B, K, T, 2)`` and ``goals (B, K, 2)`` in model pixels (with ``num_rounds > 1`` a rounds axis after B),
         ``future (B, T, 2)`` in model pixels, ``pixel_scale (B,)`` to original units, ``availability (B, T)``
-        (all ones but for Level 5 targets). ``compute_metrics`` and ``Trainer.predict`` receive these.
+        (all ones but for Level 5 targets) and each window's ``sample_id``. ``compute_metrics`` and ``Trainer.predict``
+        receive these.
         """
         inputs = self._prepare_inputs(inputs)
         with torch.no_grad():
@@ -312,12 +313,17 @@ class MotionTrainer(Trainer):
         return prediction.trajectories, prediction.goals
 
     @staticmethod
-    def _ground_truth(inputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _ground_truth(inputs) -> tuple[torch.Tensor, ...]:
         if _is_planner_batch(inputs):
             future = inputs["target_positions"]
-            return future, torch.ones(len(future), device=future.device), inputs["target_availabilities"].float()
-        future = inputs["future"]
-        return future, inputs["pixel_scale"], torch.ones(future.shape[:2], device=future.device)
+            scale, availability = (
+                torch.ones(len(future), device=future.device),
+                inputs["target_availabilities"].float(),
+            )
+        else:
+            future = inputs["future"]
+            scale, availability = inputs["pixel_scale"], torch.ones(future.shape[:2], device=future.device)
+        return future, scale, availability, inputs["sample_id"]
 
     def topk_metrics(self, eval_prediction) -> dict[str, float]:
         """Mean over agents, then rounds, of each top-K error in original units (``compute_metrics`` default).
@@ -328,7 +334,7 @@ class MotionTrainer(Trainer):
         from peft_motion.training.l5 import open_loop_errors
 
         trajectories, goals = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.predictions)
-        future, pixel_scale, availability = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.label_ids)
+        future, pixel_scale, availability = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.label_ids[:3])
         if trajectories.ndim == 4:  # one round
             trajectories, goals = trajectories[:, None], goals[:, None]
         planner = not bool((availability == 1).all())

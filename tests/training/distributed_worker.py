@@ -43,9 +43,9 @@ def main(config_path: str, out_path: str) -> None:
         report = {
             "world_size": args.world_size,
             "global_step": trainer.state.global_step,
-            "num_predictions": int(prediction.predictions.shape[0]),
+            "num_predictions": int(prediction.predictions[0].shape[0]),
             "num_test": len(data.target_test),
-            "test_ids": sorted(prediction.label_ids.tolist()),
+            "test_ids": sorted(prediction.label_ids[3].tolist()),
             "weights_in_sync": all(torch.equal(gathered[0], g) for g in gathered),
             "metrics": prediction.metrics,
         }

@@ -30,7 +30,8 @@ def _write(tmp_path, text):
 @pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_experiment_config_loads(path):
     config = load_experiment_config(path)
-    assert config.adapt.methods and config.adapt.batch_size >= 10 or path.stem == "demo"
+    pretrain_only = path.stem == "sdd_trajnet"  # the TrajNet benchmark: a base model, no adaptation
+    assert (config.adapt.methods or pretrain_only) and config.adapt.batch_size >= 10 or path.stem == "demo"
 
 
 def test_paper_learning_rates_per_method_in_sdd_ped_to_biker():

@@ -224,10 +224,11 @@ def test_plain_training_arguments_work_and_predict_returns_forecasts(tiny_setup,
     assert {"eval_min_ade_5", "eval_min_fde_5"} <= set(metrics)
     output = trainer.predict(data.target_test)
     trajectories, goals = output.predictions
-    future, pixel_scale, availability = output.label_ids
+    future, pixel_scale, availability, sample_id = output.label_ids
     n = len(data.target_test)
     assert trajectories.shape == (n, 5, 12, 2) and goals.shape == (n, 5, 2) and future.shape == (n, 12, 2)
     assert pixel_scale.shape == (n,) and (availability == 1).all()
+    assert sample_id.tolist() == data.target_test.indices.tolist()
     # the metrics are those of the returned forecasts
     ade = np.linalg.norm(trajectories - future[:, None], axis=-1).mean(-1).min(-1) * pixel_scale
     assert output.metrics["test_min_ade_5"] == pytest.approx(ade.mean(), rel=1e-5)
@@ -249,4 +250,4 @@ def test_compute_metrics_receives_forecasts_and_futures_per_round(tiny_setup, tm
     assert trainer.evaluate(data.target_val)["eval_custom"] == 1.0
     n = len(data.target_val)
     assert seen["predictions"] == [(n, 2, 5, 12, 2), (n, 2, 5, 2)]
-    assert seen["labels"] == [(n, 12, 2), (n,), (n, 12)]
+    assert seen["labels"] == [(n, 12, 2), (n,), (n, 12), (n,)]

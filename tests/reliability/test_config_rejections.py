@@ -1,0 +1,65 @@
+"""Issue 10, item 5: every bad config value is rejected when the file is loaded (before any pretraining), and the
+message names the field."""
+
+import pytest
+
+from peft_motion.training.config import ConfigError, load_experiment_config
+
+
+BASE = """
+name: t
+show_progress: false
+data: {dataset: synthetic, root: world, mode: crop, crop_size: 64}
+model: {type: ynet, preset: sdd_shortterm}
+pretrain: {epochs: 2, learning_rate: 1.0e-3}
+adapt:
+  epochs: 3
+  batch_size: 10
+  n_target: [5]
+  seeds: [1, 2]
+  methods:
+    full: {learning_rate: 5.0e-5}
+    mosa: {learning_rate: 3.0e-3, r: 3}
+evaluation: {num_samples: 20}
+"""
+
+
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ("mosa: {learning_rate: 3.0e-3, r: 3}", "mosa: {learning_rate: 3.0e-3, rank: 3}", r"adapt.methods.mosa.*rank"),
+        ("mosa: {learning_rate: 3.0e-3, r: 3}", "mosa: {learning_rate: 3.0e-3, r: 0}", r"adapt.methods.mosa.*`r`"),
+        ("full: {learning_rate: 5.0e-5}", "full: {learning_rate: 5.0e-5, r: 2}", r"adapt.methods.full.*no options"),
+        ("crop_size: 64", "crop_size: 50", r"data.crop_size.*multiple of 32"),
+        ("seeds: [1, 2]", "seeds: 1", r"adapt.seeds.*non-empty list"),
+        ("seeds: [1, 2]", "seeds: []", r"adapt.seeds.*non-empty list"),
+        ("batch_size: 10", "batch_size: 2.5", r"adapt.batch_size.*integer"),
+        ("epochs: 3", 'epochs: "ten"', r"adapt.epochs.*number.*'ten'"),
+        ("learning_rate: 1.0e-3", 'learning_rate: "fast"', r"pretrain.learning_rate.*number.*'fast'"),
+        ("name: t", 'name: t\ntorch_threads: "x"', r"torch_threads.*integer"),
+        ("mode: crop", "mode: crop, source_split: [0.9, 0.9, 0.9]", r"data.source_split.*sum to 1"),
+        (
+            "preset: sdd_shortterm}",
+            "preset: sdd_shortterm, overrides: {encoder_chanels: [8]}}",
+            r"model.overrides.*encoder_chanels",
+        ),
+        ("show_progress: false", 'show_progress: "false"', r"show_progress.*true or false"),
+        ("mode: crop", "mode: crop, n_target_rule: seed", r"data.n_target_rule.*'first' or 'random'"),
+        ("evaluation: {num_samples: 20}", "evaluation: {num_samples: 0}", r"evaluation.num_samples.*>= 1"),
+        ("n_target: [5]", "n_target: [5]\n  lr_milestones: [twenty]", r"adapt.lr_milestones.*number"),
+    ],
+)
+def test_bad_value_is_rejected_at_load_time_naming_the_field(tmp_path, old, new, field):
+    assert old in BASE
+    path = tmp_path / "exp.yaml"
+    path.write_text(BASE.replace(old, new))
+    with pytest.raises(ConfigError, match=field) as error:
+        load_experiment_config(path)
+    assert str(path) in str(error.value)
+
+
+def test_the_base_config_itself_loads(tmp_path):
+    path = tmp_path / "exp.yaml"
+    path.write_text(BASE)
+    config = load_experiment_config(path)
+    assert config.adapt.seeds == (1, 2) and config.pretrain.learning_rate == 1e-3
