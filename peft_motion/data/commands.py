@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -73,7 +74,11 @@ def _prepare_l5(args: argparse.Namespace) -> int:
 def _synth(args: argparse.Namespace) -> int:
     from peft_motion.data import synthetic
 
-    roots = synthetic.write_world(args.out, seed=args.seed)
+    try:
+        roots = synthetic.write_world(args.out, seed=args.seed)
+    except FileExistsError as error:
+        print(f"peft-motion synth: error: {error}", file=sys.stderr)
+        return 2
     print(f"Synthetic world (seed {args.seed}) written to {args.out}")
     for name, root in roots.items():
         print(f"  {name}: {root}  (peft-motion prepare {name} --root {root})")

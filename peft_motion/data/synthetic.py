@@ -13,6 +13,7 @@ marked ``generated = 1``, as SDD marks interpolated boxes).
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import zlib
 from collections.abc import Sequence
@@ -750,6 +751,7 @@ def write_world(out: str | os.PathLike, seed: int = 0, config: WorldConfig | Non
 
     config = config or WorldConfig()
     out = Path(out)
+    check_world_folder(out)
     styles = config.styles
     sdd_root, ind_root = out / "sdd", out / "ind"
     summary: dict[str, dict[str, int]] = {}
@@ -801,5 +803,36 @@ def write_world(out: str | os.PathLike, seed: int = 0, config: WorldConfig | Non
             config.ind_duration,
         )
         summary[f"ind/{recording}"] = counts(per_style)
-    save_json(out / "world.json", {"seed": seed, "config": asdict(config), "tracks_per_style": summary})
+    written = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()) + [WORLD_MARKER]
+    record = {"seed": seed, "config": asdict(config), "tracks_per_style": summary, "files": sorted(set(written))}
+    save_json(out / WORLD_MARKER, record)
     return {"sdd": sdd_root, "ind": ind_root}
+
+
+WORLD_MARKER = "world.json"
+
+
+def check_world_folder(out: Path) -> None:
+    """Refuse to write a world into a folder holding anything a world writer did not create (real data, say).
+
+    ``out`` may be absent, empty, or a world written before (its ``world.json`` lists every file, and nothing else
+    is there). Raises ``FileExistsError`` naming the folder and a file that is not the world's.
+    """
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise FileExistsError(f"{out} is a file; the synthetic world needs a new or empty folder")
+    present = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+    if not present:
+        return
+    marker = out / WORLD_MARKER
+    try:
+        owned = set(json.loads(marker.read_text()).get("files", ())) if marker.is_file() else set()
+    except (OSError, ValueError):
+        owned = set()
+    foreign = [name for name in present if name not in owned]
+    if foreign:
+        raise FileExistsError(
+            f"{out} holds files the synthetic world did not write (e.g. {out / foreign[0]}, {len(foreign)} in all); "
+            "refusing to write into it. Choose a new or empty folder (data.root of a 'synthetic' experiment)."
+        )

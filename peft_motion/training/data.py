@@ -75,7 +75,10 @@ def ensure_synthetic_world(config: ExperimentConfig) -> Path:
 
     root = config.data_root
     if not (root / "world.json").is_file():
-        write_world(root, seed=config.data.synthetic_seed or 0)
+        try:
+            write_world(root, seed=config.data.synthetic_seed or 0)
+        except FileExistsError as error:
+            raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
     return root / "sdd"
 
 
