@@ -109,6 +109,26 @@ class TrajectoryDataset(Dataset):
         velocity = (last - xy[self.obs_len - 3]) / 2
         return last + self.crop_ahead * velocity
 
+    def goals_outside_input(self) -> np.ndarray:
+        """Window ids (of this dataset, unaugmented) whose true final position lies outside the model's input: the
+        crop, or the padded scene. Their goal heatmap cannot hold the truth, so their FDE is bounded from below."""
+        ids = self.indices
+        if not len(ids):
+            return ids
+        xy = self.windows.xy[ids].astype(np.float64)
+        factors = np.array([self.scene_maps[str(sid)].resize_factor for sid in self.windows.scene_id[ids]])
+        xy *= factors[:, None, None]
+        goal = xy[:, -1]
+        if self.crop_size is not None:
+            last = xy[:, self.obs_len - 1]
+            centre = last + self.crop_ahead * (last - xy[:, self.obs_len - 3]) / 2 if self.crop_ahead else last
+            goal = goal - (np.round(centre) - self.crop_size // 2)
+            size = np.full((len(ids), 2), self.crop_size)
+        else:
+            size = np.array([self.scene_maps[str(sid)].tensor.shape[:0:-1] for sid in self.windows.scene_id[ids]])
+        inside = (goal >= -0.5).all(axis=1) & (goal <= size - 0.5).all(axis=1)
+        return ids[~inside]
+
     def __getitem__(self, index: int) -> dict:
         window_id, transform = self._locate(index)
         scene_map = self.scene_maps[str(self.windows.scene_id[window_id])]

@@ -177,6 +177,7 @@ def _evaluate(args) -> int:
         "checkpoint": str(args.checkpoint),
         "split": args.split,
         "windows": len(dataset.indices),
+        "goal_inside_input": 1 - len(dataset.goals_outside_input()) / max(len(dataset.indices), 1),
         "ttst": bool(_base_config(model).use_ttst),
         "precision": trainer.precision,
         "num_rounds": config.evaluation.num_rounds,

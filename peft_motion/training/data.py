@@ -384,4 +384,21 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     if len(target_ids):
         experiment.target_val = experiment.dataset(target.val)
         experiment.target_test = experiment.dataset(test_ids)
+    for name in ("source_test", "target_test"):
+        _warn_goals_outside(config, name, getattr(experiment, name))
     return experiment
+
+
+def _warn_goals_outside(config: ExperimentConfig, name: str, dataset) -> None:
+    """Count the test windows whose true goal lies outside the model's input, and warn when there are any."""
+    if dataset is None or not len(dataset.indices):
+        return
+    outside = len(dataset.goals_outside_input())
+    if outside:
+        where = f"a {config.data.crop_size}-px crop" if config.data.mode == "crop" else "the scene"
+        warnings.warn(
+            f"{config.path}: {outside} of {len(dataset.indices)} {name} windows have their true goal outside the "
+            f"model's input ({where}): their FDE cannot reach 0 (grow data.crop_size, set data.crop_ahead, or use "
+            "data.mode: scene)",
+            stacklevel=3,
+        )

@@ -366,6 +366,9 @@ class YNetPreTrainedModel(PreTrainedModel):
         K is ``num_goals`` with one waypoint, ``num_goals * config.num_trajectories`` with more (the authors' rule).
         """
         cfg = self.config
+        num_goals = cfg.num_goals if num_goals is None else num_goals
+        if isinstance(num_goals, bool) or not isinstance(num_goals, int) or num_goals < 1:
+            raise ValueError(f"{type(self).__name__}.predict: num_goals must be an integer >= 1, got {num_goals!r}")
         self._check_maps(scene, observed_maps)
         batch = observed_maps.shape[0]
         last_observed = None
@@ -379,7 +382,7 @@ class YNetPreTrainedModel(PreTrainedModel):
             features = self.encode(scene, observed_maps)
             goal_logits = self.goal_decoder(features).float()
         waypoints = sample_waypoints(
-            goal_logits[:, cfg.waypoints], cfg, num_goals or cfg.num_goals, last_observed, generator
+            goal_logits[:, cfg.waypoints], cfg, num_goals, last_observed, generator
         )  # (B, K, n_wp, 2)
         decoded = []
         for k in range(waypoints.shape[1]):

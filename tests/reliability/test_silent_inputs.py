@@ -1,0 +1,46 @@
+"""Issue 10, item 6: inputs that make a metric meaningless are counted and warned about, or refused."""
+
+import numpy as np
+import pytest
+import torch
+
+from peft_motion import YNet, YNetConfig
+from peft_motion.data import SceneMap, TrajectoryDataset, Windows
+
+
+def _windows(final_x):
+    xy = np.zeros((len(final_x), 20, 2), dtype=np.float32)
+    xy[:, :, 1] = 64.0
+    xy[:, :8, 0] = np.linspace(60, 64, 8)
+    xy[:, 8:, 0] = np.linspace(np.full(len(final_x), 66.0), final_x, 12, axis=1)
+    n = len(final_x)
+    return Windows(
+        scene_id=np.full(n, "s"),
+        label=np.full(n, "Biker"),
+        track_id=np.arange(n),
+        frames=np.tile(np.arange(20), (n, 1)),
+        xy=xy,
+        avg_speed=np.ones(n, dtype=np.float32),
+        obs_len=8,
+    )
+
+
+def test_goals_outside_the_crop_or_scene_are_counted():
+    windows = _windows([70.0, 150.0, 500.0])  # inside a 64 crop around x=64, outside it, outside the 256 scene too
+    maps = {"s": SceneMap(torch.zeros(6, 128, 256), 1.0, (128, 256))}
+    crop = TrajectoryDataset(windows, maps, crop_size=64)
+    assert crop.goals_outside_input().tolist() == [1, 2]
+    scene = TrajectoryDataset(windows, maps)
+    assert scene.goals_outside_input().tolist() == [2]
+
+
+def test_predict_refuses_zero_goals():
+    torch.manual_seed(0)
+    model = YNet(
+        YNetConfig.from_preset("sdd_shortterm", encoder_channels=[4, 4, 8, 8, 8], decoder_channels=[8, 8, 8, 4, 4])
+    )
+    scene = torch.rand(1, 6, 32, 32)
+    maps = model.distance_maps(torch.rand(1, 8, 2) * 31, scene)
+    with pytest.raises(ValueError, match="num_goals must be an integer >= 1, got 0"):
+        model.predict(scene, maps, num_goals=0)
+    assert model.predict(scene, maps, num_goals=3).goals.shape == (1, 3, 2)
