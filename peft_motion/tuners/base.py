@@ -279,6 +279,10 @@ class AdditiveTunerLayer(BaseTunerLayer):
         return self._adapted_forward(x, adapters)
 
 
+def _adapters_of(layer: BaseTunerLayer) -> set[str]:
+    return set(getattr(layer, layer.adapter_layer_names[0], {}) or {})
+
+
 class UnsupportedTargetError(TypeError, ValueError):
     """A target layer of a type the method cannot adapt (PEFT raises ``ValueError`` here, earlier versions of this
     package ``TypeError``: both catch it)."""
@@ -296,6 +300,23 @@ class AdditiveTuner(BaseTuner):
 
     target_module_mapping: ClassVar[dict[str, list[str]]] = {}
     layers_mapping: ClassVar[dict[type[nn.Module], type[AdditiveTunerLayer]]]
+
+    def inject_adapter(self, model: nn.Module, adapter_name: str, *args, **kwargs):
+        """PEFT's injection, made atomic: when a target fails half-way (a ReLU among the targets, say), the layers
+        replaced so far are unwrapped again and the model is left as it was."""
+        from .loading import tuner_layer_names, unwrap_tuner_layers
+
+        before = tuner_layer_names(model)
+        had = {name for name in before if adapter_name in _adapters_of(model.get_submodule(name))}
+        try:
+            return super().inject_adapter(model, adapter_name, *args, **kwargs)
+        except BaseException:
+            for name in before - had:
+                module = model.get_submodule(name)
+                if adapter_name in _adapters_of(module):
+                    module.delete_adapter(adapter_name)
+            unwrap_tuner_layers(model, keep=before)
+            raise
 
     def _check_new_adapter_config(self, config: PeftConfig) -> None:
         super()._check_new_adapter_config(config)
