@@ -50,8 +50,14 @@ def add_training_commands(subparsers) -> None:
         help="Y-Net's test-time sampling trick on or off (default: the checkpoint's config)",
     )
     evaluate.add_argument(
-        "--out", type=Path, default=None, help="results JSON (default: evaluate/<checkpoint path>/<split>[_ttst].json)"
+        "--out",
+        type=Path,
+        default=None,
+        help="results JSON (default: evaluate/<checkpoint path>/<split>[_ttst]_<precision>_r<rounds>[_first<N>].json)",
     )
+    evaluate.add_argument("--rounds", type=int, default=None, help="sampling rounds (default: evaluation.num_rounds)")
+    evaluate.add_argument("--precision", choices=("fp32", "bf16", "auto"), default=None, help="override precision")
+    evaluate.add_argument("--max-windows", type=int, default=None, help="evaluate the split's first N windows only")
     evaluate.set_defaults(handler=_evaluate)
 
     benchmark = subparsers.add_parser("benchmark", help="Methods x N_target x seeds -> results.jsonl and tables.")
@@ -156,6 +162,12 @@ def _evaluate(args) -> int:
     from peft_motion.training.experiment import evaluate, evaluation_trainer, load_model, with_ttst
 
     config = _load(args)
+    if args.precision:
+        config.precision = args.precision
+    if args.rounds is not None:
+        if args.rounds < 1:
+            raise ConfigError(f"--rounds must be >= 1, got {args.rounds}")
+        config.evaluation.num_rounds = args.rounds
     model = load_model(config, args.checkpoint)
     if args.ttst is not None:
         with_ttst(model, args.ttst)
@@ -163,8 +175,20 @@ def _evaluate(args) -> int:
     dataset = getattr(data, args.split)
     if dataset is None:
         raise ConfigError(f"{args.config}: --split {args.split}: this experiment has no such set (no data.target?)")
-    out = args.out or _evaluation_path(config, args.checkpoint, args.split, model)
-    trainer = evaluation_trainer(model, config, data.collator, out.parent / f".work_{out.stem}", seed=args.seed)
+    if args.max_windows is not None:
+        if args.max_windows < 1:
+            raise ConfigError(f"--max-windows must be >= 1, got {args.max_windows}")
+        dataset = data.dataset(dataset.indices[: args.max_windows])
+    trainer = evaluation_trainer(
+        model, config, data.collator, config.output_dir / "evaluate" / ".work", seed=args.seed
+    )
+    setting = [
+        "ttst" if _base_config(model).use_ttst else "",
+        trainer.precision,
+        f"r{config.evaluation.num_rounds}",
+        f"first{args.max_windows}" if args.max_windows else "",
+    ]
+    out = args.out or _evaluation_path(config, args.checkpoint, "_".join([args.split, *filter(None, setting)]))
     metrics = evaluate(trainer, dataset, config.evaluation.num_rounds)
     from peft_motion.baselines import CV_FAN, constant_velocity_errors
 
@@ -194,15 +218,14 @@ def _base_config(model):
     return getattr(model, "get_base_model", lambda: model)().config
 
 
-def _evaluation_path(config, checkpoint: Path, split: str, model) -> Path:
-    """``<output_dir>/evaluate/<checkpoint path, '/' → '__'>/<split>[_ttst].json``: one file per model and setting."""
+def _evaluation_path(config, checkpoint: Path, name: str) -> Path:
+    """``<output_dir>/evaluate/<checkpoint path, '/' → '__'>/<name>.json``: one file per model and setting."""
     try:
-        name = checkpoint.resolve().relative_to(Path.cwd().resolve())
+        where = checkpoint.resolve().relative_to(Path.cwd().resolve())
     except ValueError:
-        name = checkpoint.resolve()
-    slug = "__".join(part for part in name.parts if part not in ("/", ".."))
-    suffix = "_ttst" if _base_config(model).use_ttst else ""
-    return config.output_dir / "evaluate" / slug / f"{split}{suffix}.json"
+        where = checkpoint.resolve()
+    slug = "__".join(part for part in where.parts if part not in ("/", ".."))
+    return config.output_dir / "evaluate" / slug / f"{name}.json"
 
 
 @_reporting_config_errors

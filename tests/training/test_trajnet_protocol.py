@@ -184,3 +184,18 @@ def test_evaluate_source_test_with_and_without_ttst(trajnet_root, tmp_path, caps
         assert results[flag]["windows"] == 6 and results[flag]["precision"] == "bf16"
     assert results["--ttst"]["ttst"] and not results["--no-ttst"]["ttst"]
     assert all(np.isfinite(r["min_fde_5"]) for r in results.values())
+
+
+def test_evaluate_subset_rounds_and_precision_name_their_own_result(trajnet_root, tmp_path, capsys):
+    path = write_config(TRAJNET_EXPERIMENT, tmp_path, trajnet_root, "trajnet", **{"epochs: 1.5": "epochs: 0.2"})
+    model_dir = _pretrain(path, tmp_path, "out")
+    capsys.readouterr()
+    flags = ["--split", "source_test", "--max-windows", "3", "--rounds", "2", "--precision", "fp32"]
+    with pytest.warns(UserWarning, match="nexus_2"):
+        assert main(["evaluate", str(path), "--checkpoint", str(model_dir), *flags]) == 0
+    out = Path(capsys.readouterr().out.rsplit("Results: ", 1)[1].strip())
+    record = json.loads(out.read_text())
+    assert out.name == "source_test_fp32_r2_first3.json"
+    assert (record["windows"], record["num_rounds"], record["precision"]) == (3, 2, "fp32")
+    assert set(record["baselines"]) == {"constant_velocity", "constant_velocity_fan_5"}
+    assert 0 <= record["goal_inside_input"] <= 1
