@@ -65,7 +65,7 @@ def test_failed_load_adapter_leaves_the_peft_model_as_it_was(adapter, tmp_path, 
     served = PeftModel.from_pretrained(base(), adapter, adapter_name="cyclist")
     bad = _broken(adapter, tmp_path, "bad", BREAKS[how])
     before = snapshot(served)
-    with pytest.raises(Exception):
+    with pytest.raises((ValueError, OSError, RuntimeError)):
         served.load_adapter(bad, adapter_name="bad")
     assert_same(served, before)
     assert "bad" not in served.peft_config
@@ -76,7 +76,7 @@ def test_failed_from_pretrained_leaves_a_fresh_base_untouched(adapter, tmp_path,
     model = base()
     bad = _broken(adapter, tmp_path, "bad", BREAKS[how])
     before = snapshot(model)
-    with pytest.raises(Exception):
+    with pytest.raises((ValueError, OSError, RuntimeError)):
         PeftModel.from_pretrained(model, bad)
     assert_same(model, before)
     assert not any(isinstance(m, BaseTunerLayer) for m in model.modules()) and not hasattr(model, "peft_config")
