@@ -188,10 +188,23 @@ def evaluation_trainer(model, config: ExperimentConfig, collator, output_dir: Pa
 
 
 def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, resume: bool = True) -> Path:
-    """Pretrain on the source domain and save the selected model; returns its folder (skips when present)."""
+    """Pretrain on the source domain and save the selected model; returns its folder.
+
+    The folder is keyed by the pretraining settings (``settings.json``): a finished model of the same settings is
+    returned as it is, an interrupted run of the same settings resumes from its last checkpoint, and a folder of
+    other settings (or any, with ``resume=False``) is moved aside first (see ``peft_motion.training.provenance``).
+    """
+    from accelerate import PartialState
+
+    from peft_motion.training.provenance import claim_folder, pretrain_settings
+
     output_dir = Path(output_dir or config.output_dir / "pretrained")
     final = output_dir / "model"
-    if (final / "config.json").is_file():
+    state = PartialState()
+    if state.is_main_process:
+        claim_folder(output_dir, pretrain_settings(config), fresh=not resume)
+    state.wait_for_everyone()
+    if (final / "config.json").is_file() and (final / "model.safetensors").is_file():
         return final
     settings = config.pretrain
     trainer = train(
@@ -204,7 +217,7 @@ def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, res
         settings.learning_rate,
         config,
         seed=config.data.split_seed,
-        resume=resume,
+        resume=True,
         selection_window=settings.selection_window,
     )
     trainer.save_model(str(final))
@@ -246,14 +259,25 @@ def adapt(
     seed: int,
     run_dir: Path,
     pretrained: Path | None = None,
+    resume: bool = True,
 ) -> AdaptationResult:
     """Adapt the pretrained model to ``n_target`` target windows with ``method``, select on target
-    validation ADE, evaluate on the target test set, save the model, and remove the Trainer checkpoints."""
-    from peft_motion import prepare_for_adaptation
+    validation ADE, evaluate on the target test set, save the model, and remove the Trainer checkpoints.
 
+    ``run_dir`` is keyed by the run's settings: an interrupted run of the same settings resumes, one of other
+    settings (or any, with ``resume=False``) is moved aside first."""
+    from accelerate import PartialState
+
+    from peft_motion import prepare_for_adaptation
+    from peft_motion.training.provenance import adaptation_settings, claim_folder
+
+    pretrained = Path(pretrained or pretrained_checkpoint(config))
+    if PartialState().is_main_process:
+        claim_folder(run_dir, adaptation_settings(config, method, n_target, seed, pretrained), fresh=not resume)
+    PartialState().wait_for_everyone()
     start = time.perf_counter()
     set_seed(seed)
-    model = load_model(config, pretrained or pretrained_checkpoint(config))
+    model = load_model(config, pretrained)
     model, summary = prepare_for_adaptation(model, method.method, verbose=config.show_progress, **method.options)
     trainer = train(
         model,

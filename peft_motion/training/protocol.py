@@ -51,25 +51,37 @@ def plan_runs(config: ExperimentConfig) -> list[tuple[str, int, int]]:
     return runs
 
 
-def _ensure_pretrained(config: ExperimentConfig, data) -> Path:
+def _ensure_pretrained(config: ExperimentConfig, data, resume: bool = True) -> Path:
     if config.pretrain.checkpoint:
         return pretrained_checkpoint(config)
-    return pretrain(config, data)
+    return pretrain(config, data, resume=resume)
 
 
-def _run_one(config: ExperimentConfig, data, run: tuple[str, int, int], pretrained: Path) -> dict:
+def run_settings(config: ExperimentConfig, run: tuple[str, int, int], pretrained: Path) -> str:
+    """The digest of the settings a run's result depends on (stored with its row of ``results.jsonl``)."""
+    from peft_motion.training.provenance import adaptation_settings, generalization_settings, settings_digest
+
+    method, n_target, seed = run
+    if method == GENERALIZATION:
+        return settings_digest({**generalization_settings(config, pretrained), "seed": seed})
+    return settings_digest(adaptation_settings(config, config.method(method), n_target, seed, pretrained))
+
+
+def _run_one(config: ExperimentConfig, data, run: tuple[str, int, int], pretrained: Path, resume: bool = True) -> dict:
     method, n_target, seed = run
     run_dir = config.output_dir / "runs" / method / f"n{n_target}" / f"seed{seed}"
     if method == GENERALIZATION:
         metrics, total = generalization_error(config, data, seed, run_dir, pretrained)
-        return {"method": method, "n_target": 0, "seed": seed, "metrics": metrics, "trainable": 0, "total": total}
-    return adapt(config, data, config.method(method), n_target, seed, run_dir, pretrained).record()
+        record = {"method": method, "n_target": 0, "seed": seed, "metrics": metrics, "trainable": 0, "total": total}
+    else:
+        record = adapt(config, data, config.method(method), n_target, seed, run_dir, pretrained, resume).record()
+    return {**record, "settings": run_settings(config, run, pretrained)}
 
 
 _WORKER = {}
 
 
-def _worker_setup(config: ExperimentConfig, pretrained: Path) -> None:
+def _worker_setup(config: ExperimentConfig, pretrained: Path, resume: bool = True) -> None:
     from transformers.utils import logging
 
     from peft_motion.training.data import build_experiment_data
@@ -77,25 +89,26 @@ def _worker_setup(config: ExperimentConfig, pretrained: Path) -> None:
     torch.set_num_threads(config.torch_threads or 1)
     config = replace(config, show_progress=False)  # the main process shows one bar over the runs
     logging.disable_progress_bar()
-    _WORKER.update(config=config, data=build_experiment_data(config, model_config(config)), pretrained=pretrained)
+    data = build_experiment_data(config, model_config(config))
+    _WORKER.update(config=config, data=data, pretrained=pretrained, resume=resume)
 
 
 def _worker_run(run: tuple[str, int, int]) -> dict:
-    return _run_one(_WORKER["config"], _WORKER["data"], run, _WORKER["pretrained"])
+    return _run_one(_WORKER["config"], _WORKER["data"], run, _WORKER["pretrained"], _WORKER["resume"])
 
 
-def _records(config: ExperimentConfig, data, pending: list, pretrained: Path, workers: int):
+def _records(config: ExperimentConfig, data, pending: list, pretrained: Path, workers: int, resume: bool = True):
     """Yield each pending run's record as it finishes, in this process or in ``workers`` worker processes."""
     if workers <= 1:
         for run in pending:
-            yield _run_one(config, data, run, pretrained)
+            yield _run_one(config, data, run, pretrained, resume)
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(
-        workers, mp_context=context, initializer=_worker_setup, initargs=(config, pretrained)
+        workers, mp_context=context, initializer=_worker_setup, initargs=(config, pretrained, resume)
     ) as pool:
         for future in as_completed([pool.submit(_worker_run, run) for run in pending]):
             yield future.result()
@@ -108,12 +121,17 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     processes, each with ``torch_threads`` threads; the main process alone appends to the log.
     """
     from peft_motion.training.data import build_experiment_data
+    from peft_motion.training.provenance import move_aside
 
     state = PartialState()
     data = data or build_experiment_data(config, model_config(config))
-    pretrained = _ensure_pretrained(config, data).resolve()
     log = ResultsLog(config.output_dir / "results.jsonl")
-    done = log.load() if resume else {}
+    if not resume and state.is_main_process and log.path.is_file():
+        move_aside(log.path, "a fresh run was asked for (--no-resume)")
+    state.wait_for_everyone()
+    pretrained = _ensure_pretrained(config, data, resume).resolve()
+    digests = {run_id(*run): run_settings(config, run, pretrained) for run in plan_runs(config)}
+    done = log.load(digests)
     pending = [run for run in plan_runs(config) if run_id(*run) not in done]
     workers = min(config.workers, len(pending)) if state.num_processes == 1 else 1
     progress = tqdm(
@@ -122,14 +140,14 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
         unit="run",
         disable=not config.show_progress or not state.is_main_process,
     )
-    for record in _records(config, data, pending, pretrained, workers):
+    for record in _records(config, data, pending, pretrained, workers, resume):
         if state.is_main_process:
             log.append(record)
         progress.set_postfix_str(run_id(record["method"], record["n_target"], record["seed"]))
         progress.update()
         state.wait_for_everyone()
     progress.close()
-    records = list(log.load().values())
+    records = list(log.load(digests).values())
     paths = (None, None, "")
     if state.is_main_process:
         k = config.evaluation.num_samples

@@ -39,9 +39,11 @@ class ResultsLog:
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
 
-    def load(self) -> dict[str, dict]:
-        """Finished runs by ``run_id``. A line that is not JSON (a write torn by a crash) is skipped with a
-        warning: its run counts as not done and is run again."""
+    def load(self, digests: dict[str, str] | None = None) -> dict[str, dict]:
+        """Finished runs by ``run_id`` (the last row of each). A line that is not JSON (a write torn by a crash) is
+        skipped with a warning: its run counts as not done and is run again. With ``digests`` (run id -> settings
+        digest) only rows made with those settings count: rows of other settings, or of runs not planned, are
+        ignored (they stay in the file)."""
         if not self.path.is_file():
             return {}
         records = {}
@@ -55,7 +57,9 @@ class ResultsLog:
                     f"{self.path}:{number}: skipping a line that is not JSON (interrupted write?): {line[:60]!r}"
                 )
                 continue
-            records[run_id(record["method"], record["n_target"], record["seed"])] = record
+            key = run_id(record["method"], record["n_target"], record["seed"])
+            if digests is None or (key in digests and record.get("settings") == digests[key]):
+                records[key] = record
         return records
 
     def append(self, record: dict) -> None:

@@ -1,0 +1,112 @@
+"""Every cached or resumed artefact is keyed by the settings that made it.
+
+A pretraining folder, an adaptation run folder and a row of ``results.jsonl`` carry the digest of their settings
+(``settings.json`` in a folder, ``"settings"`` in a row). A folder whose digest differs from the current settings
+(or that has none, or when a fresh run is asked for) is moved aside to ``<name>.stale-<k>`` with a warning, never
+deleted nor reused; rows of other settings are ignored by the tables.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import warnings
+from pathlib import Path
+
+from peft_motion.data.cache import file_identity, save_json
+
+
+__all__ = [
+    "adaptation_settings",
+    "claim_folder",
+    "generalization_settings",
+    "move_aside",
+    "pretrain_settings",
+    "settings_digest",
+]
+
+SETTINGS_FILE = "settings.json"
+
+
+def settings_digest(settings: dict) -> str:
+    """A short stable digest of a JSON-able mapping."""
+    text = json.dumps(settings, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _fields(obj, drop=()) -> dict:
+    return {k: v for k, v in dataclasses.asdict(obj).items() if k not in drop}
+
+
+def pretrain_settings(config) -> dict:
+    """What the pretrained model depends on: data, model, pretraining, precision and the validation sampling."""
+    return {
+        "data": _fields(config.data),
+        "model": _fields(config.model),
+        "pretrain": _fields(config.pretrain, drop=("checkpoint",)),
+        "precision": config.precision,
+        "validation": {"num_samples": config.evaluation.num_samples, "val_rounds": config.evaluation.val_rounds},
+    }
+
+
+def pretrained_identity(config, pretrained: Path) -> str:
+    """The pretrained model an adaptation starts from: its settings when the experiment trains it, else its files."""
+    if not config.pretrain.checkpoint:
+        return settings_digest(pretrain_settings(config))
+    weights = sorted(Path(pretrained).glob("*.safetensors"))
+    return settings_digest({str(w.name): file_identity(w) for w in weights} | {"path": str(Path(pretrained))})
+
+
+def generalization_settings(config, pretrained: Path) -> dict:
+    return {
+        "pretrained": pretrained_identity(config, pretrained),
+        "data": _fields(config.data),
+        "evaluation": _fields(config.evaluation),
+        "precision": config.precision,
+    }
+
+
+def adaptation_settings(config, method, n_target: int, seed: int, pretrained: Path) -> dict:
+    return {
+        **generalization_settings(config, pretrained),
+        "adapt": _fields(config.adapt, drop=("methods", "n_target", "seeds")),
+        "method": dataclasses.asdict(method),
+        "n_target": n_target,
+        "seed": seed,
+    }
+
+
+def move_aside(path: Path, reason: str) -> Path:
+    """Rename ``path`` to the first free ``<name>.stale-<k>`` beside it (with a warning); returns the new path."""
+    k = 1
+    while (aside := path.with_name(f"{path.name}.stale-{k}")).exists():
+        k += 1
+    os.replace(path, aside)
+    warnings.warn(f"{path}: {reason}; moved to {aside} (nothing deleted)", stacklevel=3)
+    return aside
+
+
+def claim_folder(folder: Path, settings: dict, fresh: bool = False) -> str:
+    """Make ``folder`` the home of artefacts made with ``settings``; returns their digest.
+
+    A non-empty folder of other or unknown settings, or any non-empty folder when ``fresh``, is moved aside first.
+    """
+    folder = Path(folder)
+    digest = settings_digest(settings)
+    record = folder / SETTINGS_FILE
+    if folder.is_dir() and any(folder.iterdir()):
+        try:
+            current = json.loads(record.read_text()).get("digest") if record.is_file() else None
+        except (OSError, ValueError):
+            current = None
+        if fresh:
+            move_aside(folder, "a fresh run was asked for (--no-resume)")
+        elif current != digest:
+            why = "made with other settings" if current else "made with unrecorded settings"
+            move_aside(folder, f"{why} than the current config")
+    folder.mkdir(parents=True, exist_ok=True)
+    if not record.is_file():
+        save_json(record, {"digest": digest, "settings": settings})
+    return digest
