@@ -8,6 +8,7 @@ few target test scenes before and after one adaptation run. Under ``torchrun`` e
 loop (each Trainer spans all of them); only the main process writes.
 """
 
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -97,21 +98,62 @@ def _worker_run(run: tuple[str, int, int]) -> dict:
     return _run_one(_WORKER["config"], _WORKER["data"], run, _WORKER["pretrained"], _WORKER["resume"])
 
 
-def _records(config: ExperimentConfig, data, pending: list, pretrained: Path, workers: int, resume: bool = True):
-    """Yield each pending run's record as it finishes, in this process or in ``workers`` worker processes."""
+def _run_all(
+    config: ExperimentConfig, data, pending: list, pretrained: Path, workers: int, resume: bool, sink
+) -> None:
+    """Run the pending runs, in this process or in ``workers`` worker processes, handing each record to ``sink`` as
+    it finishes. On an interrupt (Ctrl-C, or SIGTERM: see :func:`_terminate_as_interrupt`) the records of runs that
+    finished in a worker are still handed over, the workers are stopped, and the interrupt goes on."""
     if workers <= 1:
         for run in pending:
-            yield _run_one(config, data, run, pretrained, resume)
+            sink(_run_one(config, data, run, pretrained, resume))
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(
+    pool = ProcessPoolExecutor(
         workers, mp_context=context, initializer=_worker_setup, initargs=(config, pretrained, resume)
-    ) as pool:
-        for future in as_completed([pool.submit(_worker_run, run) for run in pending]):
-            yield future.result()
+    )
+    futures = [pool.submit(_worker_run, run) for run in pending]
+    handed = set()
+    try:
+        for future in as_completed(futures):
+            handed.add(future)
+            sink(future.result())
+    except BaseException:
+        for future in futures:
+            if future not in handed and future.done() and not future.cancelled() and future.exception() is None:
+                sink(future.result())
+        processes = list((pool._processes or {}).values())  # the executor has no public way to stop a running task
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(timeout=5)
+        raise
+    pool.shutdown(wait=True)
+
+
+@contextmanager
+def _terminate_as_interrupt():
+    """Within the block, SIGTERM raises ``KeyboardInterrupt`` in the main thread (as Ctrl-C does), so that cleanup
+    runs: finished runs are logged and worker processes are stopped instead of left orphaned."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> BenchmarkResult:
@@ -140,12 +182,16 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
         unit="run",
         disable=not config.show_progress or not state.is_main_process,
     )
-    for record in _records(config, data, pending, pretrained, workers, resume):
+
+    def sink(record: dict) -> None:
         if state.is_main_process:
             log.append(record)
         progress.set_postfix_str(run_id(record["method"], record["n_target"], record["seed"]))
         progress.update()
         state.wait_for_everyone()
+
+    with _terminate_as_interrupt():
+        _run_all(config, data, pending, pretrained, workers, resume, sink)
     progress.close()
     records = list(log.load(digests).values())
     paths = (None, None, "")

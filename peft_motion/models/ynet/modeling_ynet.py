@@ -138,6 +138,43 @@ class YNetDecoder(nn.Module):
             x = block(x)
         return self.predictor(x)
 
+    def _first_convs(self) -> list[nn.Module]:
+        return [self.center[0]] + [block[0] for block in self.decoder]
+
+    def skip_cache(self, features: list[Tensor]) -> list[Tensor] | None:
+        """The part of each level's first conv that sees only the encoder features (bias included), for decoding many
+        waypoint sets over the same features; ``None`` when a first conv is not a plain ``nn.Conv2d`` (an adapter
+        wraps it), where :meth:`forward` must be used."""
+        convs = self._first_convs()
+        if any(type(conv) is not nn.Conv2d for conv in convs):
+            return None
+        features = features[::-1]
+        offsets = [0] + [upsample.out_channels for upsample in self.upsample_conv]
+        return [
+            conv._conv_forward(feature, conv.weight[:, offset : offset + feature.shape[1]], conv.bias)
+            for conv, feature, offset in zip(convs, features, offsets)
+        ]
+
+    def forward_cached(self, features: list[Tensor], cache: list[Tensor], maps: list[Tensor]) -> Tensor:
+        """:meth:`forward` on ``[cat(f, m) for f, m in zip(features, maps)]`` with the features' part taken from
+        :meth:`skip_cache`: the same logits up to float rounding, without convolving the features again."""
+        features, maps = features[::-1], maps[::-1]
+        convs = self._first_convs()
+        centre = convs[0]
+        x = cache[0] + centre._conv_forward(maps[0], centre.weight[:, features[0].shape[1] :], None)
+        x = self.center[1:](x)
+        for level, (block, upsample_conv) in enumerate(zip(self.decoder, self.upsample_conv), start=1):
+            x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+            up = upsample_conv(x)
+            conv, split = convs[level], up.shape[1] + features[level].shape[1]
+            x = (
+                cache[level]
+                + conv._conv_forward(up, conv.weight[:, : up.shape[1]], None)
+                + conv._conv_forward(maps[level], conv.weight[:, split:], None)
+            )
+            x = block[1:](x)
+        return self.predictor(x)
+
 
 @dataclass
 class YNetOutput(ModelOutput):
@@ -321,11 +358,16 @@ class YNetPreTrainedModel(PreTrainedModel):
 
     # ---- forward / inference ---------------------------------------------------------------------------------
 
-    def decode_trajectories(self, features: list[Tensor], waypoints_xy: Tensor) -> Tensor:
-        """Trajectory-decoder logits ``(B, pred_len, H, W)`` conditioned on waypoints ``(B, n_waypoints, 2)``."""
+    def decode_trajectories(
+        self, features: list[Tensor], waypoints_xy: Tensor, cache: list[Tensor] | None = None
+    ) -> Tensor:
+        """Trajectory-decoder logits ``(B, pred_len, H, W)`` conditioned on waypoints ``(B, n_waypoints, 2)``;
+        ``cache`` (``traj_decoder.skip_cache(features)``) skips re-convolving the features for each waypoint set."""
         # .to, not .contiguous: a one-channel map counts as contiguous in both layouts and would keep NCHW strides
         maps = self.distance_maps(waypoints_xy, features[0]).to(memory_format=self.memory_format)
         pyramid = waypoint_pyramid(maps, len(features))
+        if cache is not None:
+            return self.traj_decoder.forward_cached(features, cache, pyramid)
         return self.traj_decoder([torch.cat([f, m], dim=1) for f, m in zip(features, pyramid)])
 
     def forward(self, scene: Tensor, observed_maps: Tensor, future: Tensor | None = None) -> YNetOutput:
@@ -385,9 +427,11 @@ class YNetPreTrainedModel(PreTrainedModel):
             goal_logits[:, cfg.waypoints], cfg, num_goals, last_observed, generator
         )  # (B, K, n_wp, 2)
         decoded = []
+        with autocast(precision, device_type):
+            cache = self.traj_decoder.skip_cache(features)  # computed once for all K waypoint sets
         for k in range(waypoints.shape[1]):
             with autocast(precision, device_type):
-                logits = self.decode_trajectories(features, waypoints[:, k])
+                logits = self.decode_trajectories(features, waypoints[:, k], cache)
             decoded.append(softargmax(logits.float()))
         trajectories = torch.stack(decoded, dim=1)
         return YNetPrediction(
