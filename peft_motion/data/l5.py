@@ -131,7 +131,21 @@ def open_zarr(path: str | os.PathLike) -> L5Zarr:
         absent = [field for field in dtype.names if field not in fields]
         if absent:
             raise ValueError(f"{path}/{name}: missing field(s) {absent}; expected dtype {dtype.descr}")
+        _check_chunks(path, name, group[name])
     return L5Zarr(path, group["scenes"][:], group["frames"], group["agents"], group["traffic_light_faces"])
+
+
+def _check_chunks(path: Path, name: str, array) -> None:
+    """A missing chunk file reads as zeros (zarr's fill value): refuse it instead, naming the chunks."""
+    if array.nchunks_initialized == array.nchunks:
+        return
+    keys = set(array.store.listdir(array.path)) if hasattr(array.store, "listdir") else set()
+    expected = [".".join(map(str, index)) for index in np.ndindex(*array.cdata_shape)]
+    missing = [key for key in expected if key not in keys]
+    raise ValueError(
+        f"{path}/{name}: {array.nchunks - array.nchunks_initialized} of {array.nchunks} chunk files are missing "
+        f"(e.g. {path / name / missing[0] if missing else '?'}); they would read as zeros. Re-copy the dataset."
+    )
 
 
 def rotation_yaw(rotations: np.ndarray) -> np.ndarray:

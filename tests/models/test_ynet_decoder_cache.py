@@ -4,9 +4,9 @@ once for all K waypoint sets, with the same logits as the plain decoder; an adap
 import pytest
 import torch
 from peft import get_peft_model
+from ynet_testing import make_batch, tiny_model
 
 from peft_motion import MoSAConfig
-from ynet_testing import make_batch, tiny_model
 
 
 @pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])

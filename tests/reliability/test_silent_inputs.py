@@ -44,3 +44,22 @@ def test_predict_refuses_zero_goals():
     with pytest.raises(ValueError, match="num_goals must be an integer >= 1, got 0"):
         model.predict(scene, maps, num_goals=0)
     assert model.predict(scene, maps, num_goals=3).goals.shape == (1, 3, 2)
+
+
+def test_a_level5_zarr_with_a_deleted_chunk_is_refused(tmp_path):
+    import os
+    import shutil
+    from pathlib import Path
+
+    from peft_motion.data.l5 import open_zarr
+
+    real = Path(os.environ.get("PEFT_MOTION_DATA_ROOT", Path(__file__).resolve().parents[3] / "shared" / "data"))
+    source = real / "l5" / "single_scene.zarr"
+    if not source.is_dir():
+        pytest.skip(f"no Level 5 zarr at {source} (set PEFT_MOTION_DATA_ROOT)")
+    copy = tmp_path / "scene.zarr"
+    shutil.copytree(source, copy)
+    open_zarr(copy)  # complete: opens
+    (copy / "agents" / "1").unlink()
+    with pytest.raises(ValueError, match=r"agents: 1 of \d+ chunk files are missing .*agents/1"):
+        open_zarr(copy)
