@@ -89,13 +89,16 @@ class WindowReader:
     ``module`` (in ``peft_motion.data``) has ``load_windows`` and the ``SHORT_TERM`` / ``LONG_TERM`` horizons;
     ``root(config)`` is the folder it loads (checked: a ``ConfigError`` otherwise); ``load(config, root, horizon)``
     returns the windows; ``scene_file(config, root, scene_id, kind)`` the mask or image of a scene; ``splits(root)``,
-    for a dataset with a predefined split, ``{split: [scene ids]}`` (the ``split`` key of a selection).
+    for a dataset with a predefined split, ``{split: [scene ids]}`` (the ``split`` key of a selection);
+    ``check_masks(config, root, sources)``, where scene images exist beside the masks, refuses a mask whose size
+    differs from its image's.
     """
 
     module: str
     root: Callable
     scene_file: Callable
     splits: Callable | None = None
+    check_masks: Callable | None = None
 
     @property
     def reader(self):
@@ -147,6 +150,22 @@ def _ind_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: s
     return found.get(scene_id, root / "masks" / f"{scene_id}_mask.png")
 
 
+def _check_sdd_mask_sizes(config: ExperimentConfig, root: Path, sources: dict[str, Path]) -> None:
+    """An SDD mask must have its reference image's size (the trajectories are in that image's pixels)."""
+    from PIL import Image
+
+    for scene_id, mask in sources.items():
+        image = _sdd_scene_file(config, root, scene_id, "image")
+        if image.is_file():
+            with Image.open(image) as reference, Image.open(mask) as labels:
+                if reference.size != labels.size:
+                    raise ConfigError(
+                        f"{config.path}: scene mask {mask} is {labels.size[0]}x{labels.size[1]} px but its reference "
+                        f"image {image} is {reference.size[0]}x{reference.size[1]} (width x height): the mask does not "
+                        "belong to this video"
+                    )
+
+
 def _trajnet_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: str) -> Path:
     if kind != "mask":
         raise ConfigError(f"{config.path}: field 'data.segmentation': TrajNet files come without scene images")
@@ -160,8 +179,8 @@ def _trajnet_splits(root: Path) -> dict:
 
 
 WINDOW_READERS = {
-    "sdd": WindowReader("sdd", _sdd_root, _sdd_scene_file),
-    "synthetic": WindowReader("sdd", _sdd_root, _sdd_scene_file),
+    "sdd": WindowReader("sdd", _sdd_root, _sdd_scene_file, check_masks=_check_sdd_mask_sizes),
+    "synthetic": WindowReader("sdd", _sdd_root, _sdd_scene_file, check_masks=_check_sdd_mask_sizes),
     "ind": WindowReader("ind", _checked_root("ind.find_recordings"), _ind_scene_file),
     "sdd_trajnet": WindowReader(
         "trajnet", _checked_root("trajnet.find_track_files"), _trajnet_scene_file, _trajnet_splits
@@ -311,7 +330,10 @@ def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resi
     from peft_motion.data.scenes import SceneMaps
 
     if config.data.segmentation is None:
-        return SceneMaps(_scene_sources(config, root, scene_ids, "mask"), resize_factor, kind="mask")
+        sources = _scene_sources(config, root, scene_ids, "mask")
+        if _entry(config).check_masks is not None:
+            _entry(config).check_masks(config, root, sources)
+        return SceneMaps(sources, resize_factor, kind="mask")
     sources = _scene_sources(config, root, scene_ids, "image")
     network, network_id = _segmentation_network(config)
     return SceneMaps(

@@ -52,3 +52,26 @@ def test_a_world_can_be_rewritten_in_place_but_not_once_foreign_files_appear(tmp
     (tmp_path / "w" / "sdd" / "notes.txt").write_text("mine")
     with pytest.raises(FileExistsError, match="notes.txt"):
         write_world(tmp_path / "w", seed=0, config=small)
+
+
+def test_a_mask_of_another_size_than_its_reference_image_is_refused(tmp_path):
+    import cv2
+    import numpy as np
+
+    from peft_motion.training.data import build_experiment_data
+    from peft_motion.training.experiment import model_config
+
+    small = WorldConfig(sdd_scenes={"plaza": 1}, sdd_duration=60.0, ind_recordings=())
+    roots = write_world(tmp_path / "w", seed=0, config=small)
+    path = tmp_path / "exp.yaml"
+    path.write_text(
+        f"name: t\ndata: {{dataset: sdd, root: {roots['sdd']}, source: {{labels: [Pedestrian]}}, "
+        "target: {labels: [Biker]}, target_val: 2, target_test: 2}\nmodel: {type: ynet}\n"
+        "adapt: {n_target: [1], methods: {full: {learning_rate: 1.0e-4}}}\n"
+    )
+    config = load_experiment_config(path)
+    build_experiment_data(config, model_config(config))  # the world's masks fit
+    mask = roots["sdd"] / "masks" / "plaza_0_mask.png"
+    cv2.imwrite(str(mask), np.ones((10, 12), dtype=np.uint8))
+    with pytest.raises(ConfigError, match=r"plaza_0_mask.png is 12x10 px but its reference image .* does not belong"):
+        build_experiment_data(config, model_config(config))
