@@ -191,8 +191,104 @@ FEW_SHOT = [
 ]
 
 
+REAL_CYCLISTS = [
+    ("md", """# Adapting the zoo's pedestrian base to real cyclists
+
+The model zoo ships a Y-Net trained by this package on the SDD TrajNet pedestrians (`ynet_sdd_trajnet`, see
+`model_zoo/ynet_sdd_trajnet/README.md`). Here it meets the cyclists (`Biker`) of the five gates videos of the raw
+Stanford Drone Dataset in `../shared/data/sdd`: first unadapted (the generalization error), beside constant
+velocity on the same windows, then adapted with MoSA from 20 cyclists. The data root is `PEFT_MOTION_DATA_ROOT`
+(default `../../shared/data` from this folder); without it every cell says so and does nothing."""),
+    ("code", """import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import peft_motion
+from peft_motion.baselines import constant_velocity_errors
+from peft_motion.training import load_experiment_config, run_benchmark
+
+torch.set_num_threads(2)
+data_root = Path(os.environ.get("PEFT_MOTION_DATA_ROOT", "../../shared/data"))
+HAVE_DATA = (data_root / "sdd" / "annotations").is_dir() and (data_root / "sdd" / "masks").is_dir()
+base = peft_motion.zoo.path("ynet_sdd_trajnet")
+print("real SDD data:", HAVE_DATA, "| base:", base)
+assert (base / "model.safetensors").is_file()"""),
+    ("md", """The experiment: the gates cyclists, 20 for validation, 60 for testing, N_target = 20 from the rest (the
+authors' first-N rule). The base saw 128 x 128 crops at resize 0.25; Y-Net is fully convolutional, so the
+cyclists get a 192 x 192 crop centred 6 steps ahead along the observed velocity, which holds the true goal of 99 %
+of these windows (a 128 crop: 77 %). A few adaptation epochs keep the notebook short; the paper's protocol is
+`experiments/sdd_ped_to_biker.yaml`."""),
+    ("code", """work = Path(tempfile.mkdtemp())
+config_text = f\"\"\"
+name: zoo_to_cyclists
+output_dir: {work / 'run'}
+show_progress: false
+precision: auto
+data:
+  dataset: sdd
+  root: {data_root / 'sdd'}
+  mode: crop
+  crop_size: 192
+  crop_ahead: 6
+  missing_scene_maps: skip
+  source: {{labels: [Pedestrian], scenes: [gates]}}
+  target: {{labels: [Biker], scenes: [gates]}}
+  target_val: 20
+  target_test: 60
+model: {{type: ynet, preset: sdd_shortterm}}
+pretrain: {{checkpoint: {base}}}
+adapt:
+  epochs: 4
+  batch_size: 10
+  n_target: [20]
+  seeds: [1]
+  methods:
+    mosa: {{learning_rate: 3.0e-3, r: 1, groups: [encoder]}}
+evaluation: {{num_samples: 20, num_rounds: 1}}
+\"\"\"
+if HAVE_DATA:
+    (work / "cyclists.yaml").write_text(config_text)
+    config = load_experiment_config(work / "cyclists.yaml")
+    print(config.data.crop_size, config.pretrain.checkpoint)
+else:
+    print(f"no SDD data under {data_root}: set PEFT_MOTION_DATA_ROOT to run this tutorial")"""),
+    ("code", """if HAVE_DATA:
+    import warnings
+
+    from peft_motion.training.data import build_experiment_data
+    from peft_motion.training.experiment import model_config
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # videos without a mask are left out (and named) in a warning
+        data = build_experiment_data(config, model_config(config))
+    test = data.target_test
+    inside = 1 - len(test.goals_outside_input()) / len(test.indices)
+    cv = constant_velocity_errors(data.windows, test.indices)
+    print(f"{len(test.indices)} test cyclists, true goal inside the input for {inside:.0%}")
+    print(f"constant velocity (one guess): ADE {cv['min_ade_1']:.2f}, FDE {cv['min_fde_1']:.2f} px")
+    assert len(test.indices) == 60 and inside > 0.95"""),
+    ("code", """if HAVE_DATA:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = run_benchmark(config, data)
+    print(result.markdown)
+    rows = [line for line in result.markdown.splitlines() if line.startswith("|")]
+    assert any("generalization" in row for row in rows) and any("| mosa |" in row for row in rows)"""),
+    ("md", """The adapter folder's card names its base by its zoo name (portable), and loads in three lines:"""),
+    ("code", """if HAVE_DATA:
+    adapter = config.output_dir / "runs" / "mosa" / "n20" / "seed1" / "model"
+    card = (adapter / "README.md").read_text()
+    print(card.split("## How to load")[1])
+    assert "base_model: ynet_sdd_trajnet" in card"""),
+]
+
+
 def main() -> None:
-    notebooks = {"01_quickstart_mosa.ipynb": QUICKSTART, "02_data_tour.ipynb": DATA_TOUR, "03_few_shot_protocol.ipynb": FEW_SHOT}
+    notebooks = {"01_quickstart_mosa.ipynb": QUICKSTART, "02_data_tour.ipynb": DATA_TOUR, "03_few_shot_protocol.ipynb": FEW_SHOT,
+                 "04_zoo_base_to_real_cyclists.ipynb": REAL_CYCLISTS}
     for name, cells in notebooks.items():
         nbformat.write(_notebook(cells), HERE / name)
         print("wrote", HERE / name)

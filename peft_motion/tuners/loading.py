@@ -62,7 +62,7 @@ def _saved_method_mismatch(model_id, subfolder: str | None) -> str | None:
     if found and peft_type in _PREFIXES and peft_type not in found:
         return (
             f"{config_file} says peft_type {peft_type!r}, but {weights.name} holds {sorted(found)} parameters "
-            f"({_PREFIXES[sorted(found)[0]]}*): the folder's config and weights disagree; refusing to load it"
+            f"({_PREFIXES[min(found)]}*): the folder's config and weights disagree; refusing to load it"
         )
     return None
 
