@@ -226,14 +226,20 @@ def read_annotations(path: str | os.PathLike) -> np.ndarray:
     numeric = text
     for code, label in enumerate(LABELS):
         numeric = numeric.replace(f'"{label}"', str(code))
+    return numeric_rows(path, numeric, NUM_COLUMNS, lambda: _locate_bad_line(path, text), what="annotation")
+
+
+def numeric_rows(path: Path, text: str, num_columns: int, diagnose, what: str = "data") -> np.ndarray:
+    """The whitespace-separated numeric table ``text`` of file ``path`` as float64 ``(R, num_columns)``; on a
+    malformed or non-finite row, a ``ValueError`` with ``diagnose()``'s message (which names the line)."""
     try:
-        rows = np.loadtxt(io.StringIO(numeric), dtype=np.float64, comments=None, ndmin=2)
+        rows = np.loadtxt(io.StringIO(text), dtype=np.float64, comments=None, ndmin=2)
     except ValueError:
-        raise ValueError(_locate_bad_line(path, text)) from None
+        raise ValueError(diagnose()) from None
     if rows.size == 0:
-        raise ValueError(f"{path}: no annotation rows.")
-    if rows.shape[1] != NUM_COLUMNS or not np.isfinite(rows).all():
-        raise ValueError(_locate_bad_line(path, text))
+        raise ValueError(f"{path}: no {what} rows.")
+    if rows.shape[1] != num_columns or not np.isfinite(rows).all():
+        raise ValueError(diagnose())
     return rows
 
 

@@ -15,14 +15,13 @@ are errors naming the file and line. Every window is labelled ``Pedestrian`` (th
 
 from __future__ import annotations
 
-import io
 import os
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .sdd import SHORT_TERM, Windows, average_speed, gather_windows, resolve_obs_len, window_rows
+from .sdd import SHORT_TERM, Windows, average_speed, gather_windows, numeric_rows, resolve_obs_len, window_rows
 
 
 __all__ = ["SPLITS", "find_track_files", "load_windows", "read_tracks", "split_scenes"]
@@ -77,14 +76,7 @@ def read_tracks(path: str | os.PathLike) -> np.ndarray:
     """All rows of one track file as float64 ``(R, 4)``: frame, track id, x, y. Errors name the file and line."""
     path = Path(path)
     text = path.read_bytes().decode("utf-8", errors="replace")
-    try:
-        rows = np.loadtxt(io.StringIO(text), dtype=np.float64, comments=None, ndmin=2)
-    except ValueError:
-        raise ValueError(_locate_bad_line(path, text)) from None
-    if rows.size == 0:
-        raise ValueError(f"{path}: no track rows.")
-    if rows.shape[1] != NUM_COLUMNS or not np.isfinite(rows).all():
-        raise ValueError(_locate_bad_line(path, text))
+    rows = numeric_rows(path, text, NUM_COLUMNS, lambda: _locate_bad_line(path, text), what="track")
     frames, tracks = rows[:, 0], rows[:, 1]
     for name, values in (("frame", frames), ("track_id", tracks)):
         fractional = np.flatnonzero(values != np.round(values))
