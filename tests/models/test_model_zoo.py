@@ -39,3 +39,12 @@ def test_zoo_is_up_to_date_with_its_generator(tmp_path):
     for folder in folders:
         assert (folder / "README.md").read_text() == (ZOO / folder.name / "README.md").read_text(), folder.name
         assert _configs_equal(AutoConfig.from_pretrained(folder), AutoConfig.from_pretrained(ZOO / folder.name))
+
+
+def test_zoo_index_lists_every_entry_and_says_how_to_load_it():
+    index = (ZOO / "README.md").read_text()
+    entries = sorted(folder.name for folder in ZOO.iterdir() if (folder / "config.json").is_file())
+    assert "ynet_sdd_trajnet" in entries
+    for name in entries:
+        assert f"[`{name}`]({name}/README.md)" in index, name
+    assert "peft_motion.zoo.load" in index and "from_official_checkpoint" in index
