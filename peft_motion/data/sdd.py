@@ -192,6 +192,18 @@ def find_annotation_files(root: str | os.PathLike) -> dict[str, Path]:
     return {scene_id_of(path): path for path in files}
 
 
+def bad_number(path: Path, lineno: int, tokens: list[str]) -> str | None:
+    """The message for the first of ``tokens`` (columns 1, 2, ... of line ``lineno``) that is not a finite number."""
+    for column, token in enumerate(tokens, start=1):
+        try:
+            value = float(token)
+        except ValueError:
+            return f"{path}, line {lineno}, column {column}: expected a number, got {token!r}"
+        if not np.isfinite(value):
+            return f"{path}, line {lineno}, column {column}: expected a finite number, got {token!r}"
+    return None
+
+
 def _locate_bad_line(path: Path, text: str) -> str:
     """Diagnose the first malformed line of an annotation file (slow; only called after a parse failure)."""
     known = {f'"{label}"' for label in LABELS} | set(LABELS)
@@ -203,13 +215,9 @@ def _locate_bad_line(path: Path, text: str) -> str:
             return (
                 f"{path}, line {lineno}: expected {NUM_COLUMNS} space-separated columns, got {len(tokens)}: {line!r}"
             )
-        for column, token in enumerate(tokens[:-1], start=1):
-            try:
-                value = float(token)
-            except ValueError:
-                return f"{path}, line {lineno}, column {column}: expected a number, got {token!r}"
-            if not np.isfinite(value):
-                return f"{path}, line {lineno}, column {column}: expected a finite number, got {token!r}"
+        problem = bad_number(path, lineno, tokens[:-1])
+        if problem:
+            return problem
         if tokens[-1] not in known:
             return f"{path}, line {lineno}: unknown label {tokens[-1]}; expected one of {', '.join(LABELS)}"
     return f"{path}: could not be parsed as SDD annotations"

@@ -21,7 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .sdd import SHORT_TERM, Windows, average_speed, gather_windows, numeric_rows, resolve_obs_len, window_rows
+from .sdd import (
+    SHORT_TERM,
+    Windows,
+    average_speed,
+    bad_number,
+    gather_windows,
+    numeric_rows,
+    resolve_obs_len,
+    window_rows,
+)
 
 
 __all__ = ["SPLITS", "find_track_files", "load_windows", "read_tracks", "split_scenes"]
@@ -62,13 +71,9 @@ def _locate_bad_line(path: Path, text: str) -> str:
             continue
         if len(tokens) != NUM_COLUMNS:
             return f"{path}, line {lineno}: expected {NUM_COLUMNS} columns 'frame track_id x y', got {len(tokens)}: {line!r}"
-        for column, token in enumerate(tokens, start=1):
-            try:
-                value = float(token)
-            except ValueError:
-                return f"{path}, line {lineno}, column {column}: expected a number, got {token!r}"
-            if not np.isfinite(value):
-                return f"{path}, line {lineno}, column {column}: expected a finite number, got {token!r}"
+        problem = bad_number(path, lineno, tokens)
+        if problem:
+            return problem
     return f"{path}: could not be parsed as 'frame track_id x y' rows"
 
 
