@@ -12,7 +12,7 @@ data:
   mode: scene
   source: {labels: [pedestrian], scenes: [scene2, scene3, scene4]}
   target: {labels: [pedestrian], scenes: [scene1]}
-  target_val: 40
+  target_val: 20                # the paper and the scripts validate on 20
   target_test: 0.2
   n_target_rule: first
   # segmentation: ../shared/data/ind/inD_segmentation.pth

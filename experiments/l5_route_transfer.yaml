@@ -42,7 +42,9 @@ adapt:
     full: {learning_rate: 1.0e-4}
     head: {learning_rate: 3.0e-4}
     norm: {learning_rate: 1.0e-4, extra_trainable: [model.head]}
-    mosa: {learning_rate: 3.0e-3, r: 8, groups: [attention_qv], bias: all}
+    # The released code adapts q and v of every block's qkv AND the MLP's fc1 / fc2 (mosa_transformer.py), with
+    # every bias trainable: groups attention_qv + mlp. (groups: [attention_qv] alone is the paper text's q / v.)
+    mosa: {learning_rate: 3.0e-3, r: 8, groups: [attention_qv, mlp], bias: all}
 evaluation:
   num_samples: 1
   num_rounds: 1

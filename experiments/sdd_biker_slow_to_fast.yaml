@@ -1,5 +1,6 @@
-# SDD, modular adaptation across agent motion: Y-Net-Mod pretrained on slow cyclists of deathCircle_0
-# (average speed 0.5-3.5 px/frame), adapted to fast ones (4-8) with N_target = 20, 50 validation windows.
+# SDD, modular adaptation across agent motion: Y-Net-Mod pretrained on slow cyclists of deathCircle_0, 1 and 3
+# (the scripts' avg_vel/dc_013; average speed 0.5-3.5 px/frame), adapted to fast ones (4-8) with N_target = 20,
+# 50 validation windows.
 # MoSA on the scene (S), agent-motion (A) and fusion (F) encoders and their combinations, rank 2,
 # lr 5e-4; FT 5e-5; early stop 30, step decay at 20, seeds 1-3 (scripts/sdd/biker_low_to_high).
 name: sdd_biker_slow_to_fast
@@ -10,8 +11,8 @@ data:
   horizon: shortterm
   mode: scene
   crop_size: 256
-  source: {labels: [Biker], scenes: [deathCircle_0], speed: [0.5, 3.5]}
-  target: {labels: [Biker], scenes: [deathCircle_0], speed: [4.0, 8.0]}
+  source: {labels: [Biker], scenes: [deathCircle_0, deathCircle_1, deathCircle_3], speed: [0.5, 3.5]}
+  target: {labels: [Biker], scenes: [deathCircle_0, deathCircle_1, deathCircle_3], speed: [4.0, 8.0]}
   source_split: [0.7, 0.1, 0.2]
   target_val: 50
   target_test: 0.2

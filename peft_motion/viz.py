@@ -13,7 +13,14 @@ import numpy as np
 import torch
 
 
-__all__ = ["plot_before_after", "plot_forecast", "plot_learning_curve", "save_figure"]
+__all__ = [
+    "goal_probability_map",
+    "plot_before_after",
+    "plot_forecast",
+    "plot_goal_change",
+    "plot_learning_curve",
+    "save_figure",
+]
 
 
 def _numpy(value) -> np.ndarray:
@@ -28,17 +35,24 @@ def _scene_image(scene) -> np.ndarray:
     return scene
 
 
-def plot_forecast(ax, scene, observed, future, predictions, title: str | None = None):
-    """Draw one agent on ``ax``: scene, observed (T_obs, 2), future (T, 2), predictions (K, T, 2), all (x, y)."""
-    image = _scene_image(scene)
-    ax.imshow(image, cmap="tab10" if image.ndim == 2 else None, interpolation="nearest", alpha=0.6)
+FORECAST_COLOURS = {"predictions": "tab:orange", "observed": "tab:blue", "truth": "tab:green"}
+
+
+def plot_forecast(ax, scene, observed, future, predictions, title: str | None = None, colours: dict | None = None):
+    """Draw one agent on ``ax``: scene (``None``: already drawn), observed (T_obs, 2), future (T, 2), predictions
+    (K, T, 2), all (x, y); ``colours`` overrides :data:`FORECAST_COLOURS`."""
+    colours = {**FORECAST_COLOURS, **(colours or {})}
+    if scene is not None:
+        image = _scene_image(scene)
+        ax.imshow(image, cmap="tab10" if image.ndim == 2 else None, interpolation="nearest", alpha=0.6)
     observed, future, predictions = _numpy(observed), _numpy(future), _numpy(predictions)
     for k, trajectory in enumerate(predictions):
         path = np.concatenate([observed[-1:], trajectory])
-        ax.plot(path[:, 0], path[:, 1], color="tab:orange", lw=0.8, alpha=0.6, label="predictions" if k == 0 else None)
-    ax.plot(observed[:, 0], observed[:, 1], "o-", color="tab:blue", ms=2, lw=1.5, label="observed")
+        label = "predictions" if k == 0 else None
+        ax.plot(path[:, 0], path[:, 1], color=colours["predictions"], lw=0.8, alpha=0.6, label=label)
+    ax.plot(observed[:, 0], observed[:, 1], "o-", color=colours["observed"], ms=2, lw=1.5, label="observed")
     truth = np.concatenate([observed[-1:], future])
-    ax.plot(truth[:, 0], truth[:, 1], "o-", color="tab:green", ms=2, lw=1.5, label="ground truth")
+    ax.plot(truth[:, 0], truth[:, 1], "o-", color=colours["truth"], ms=2, lw=1.5, label="ground truth")
     ax.set_axis_off()
     if title:
         ax.set_title(title, fontsize=8)
@@ -75,6 +89,56 @@ def plot_before_after(samples: Sequence[dict], titles: tuple[str, str] = ("pretr
             )
     axes[0, 0].legend(loc="lower left", fontsize=6)
     figure.tight_layout()
+    return figure
+
+
+def goal_probability_map(goal_logits, temperature: float = 1.0) -> torch.Tensor:
+    """The goal distribution the sampler draws from: ``sigmoid(logits / temperature)`` of the last predicted step,
+    normalised to sum to 1 over the map. ``(B, T, H, W)`` logits -> ``(B, H, W)``."""
+    logits = torch.as_tensor(goal_logits).float()
+    if logits.ndim != 4:
+        raise ValueError(f"goal_probability_map: expected (B, T, H, W) goal logits, got shape {tuple(logits.shape)}")
+    probabilities = torch.sigmoid(logits[:, -1] / temperature)
+    return probabilities / probabilities.sum(dim=(-2, -1), keepdim=True).clamp_min(1e-12)
+
+
+# Red and blue mean more and less goal probability there: the tracks take colours that are neither.
+_CHANGE_COLOURS = {"predictions": "gold", "observed": "black", "truth": "limegreen"}
+
+
+def plot_goal_change(samples: Sequence[dict], title: str = "adapted − pretrained goal probability"):
+    """The paper's goal-heatmap difference: per sample, the adapted minus the pretrained goal probability over the
+    scene (red: more likely after adaptation, blue: less), with the observed track (black), the truth (green) and the
+    adapted predictions (gold).
+
+    Args:
+        samples: dicts with ``scene``, ``observed``, ``future``, ``predictions`` (K, T, 2, the adapted model's),
+            ``before`` and ``after`` goal probability maps (H, W) (see :func:`goal_probability_map`), optionally
+            ``label``.
+
+    Returns:
+        ``matplotlib.figure.Figure`` (one panel per sample, a shared colour bar).
+    """
+    from matplotlib.figure import Figure
+
+    if not samples:
+        raise ValueError("plot_goal_change: need at least one sample")
+    figure = Figure(figsize=(3.2 * len(samples) + 0.8, 3.6), dpi=100)
+    axes = figure.subplots(1, len(samples), squeeze=False)[0]
+    image = None
+    for ax, sample in zip(axes, samples, strict=True):
+        difference = _numpy(sample["after"]) - _numpy(sample["before"])
+        limit = float(np.abs(difference).max()) or 1e-12
+        ax.imshow(_scene_image(sample["scene"]), cmap="gray", interpolation="nearest", alpha=0.35)
+        image = ax.imshow(difference / limit, cmap="RdBu_r", vmin=-1, vmax=1, alpha=0.75, interpolation="nearest")
+        plot_forecast(ax, None, sample["observed"], sample["future"], sample["predictions"], colours=_CHANGE_COLOURS)
+        height, width = difference.shape
+        ax.set_xlim(-0.5, width - 0.5)
+        ax.set_ylim(height - 0.5, -0.5)
+        ax.set_title(f"{sample.get('label', '')} (|max| {limit:.1e})", fontsize=7)
+    axes[0].legend(loc="lower left", fontsize=6)
+    figure.colorbar(image, ax=list(axes), fraction=0.03, label="difference / its max (red: more, blue: less)")
+    figure.suptitle(title, fontsize=9)
     return figure
 
 

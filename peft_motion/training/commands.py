@@ -60,9 +60,32 @@ def add_training_commands(subparsers) -> None:
     evaluate.add_argument("--max-windows", type=int, default=None, help="evaluate the split's first N windows only")
     evaluate.set_defaults(handler=_evaluate)
 
+    visualize = subparsers.add_parser(
+        "visualize", help="Plot a model or adapter against the base: forecasts and the goal-heatmap difference."
+    )
+    _add_config(visualize)
+    visualize.add_argument("--checkpoint", type=Path, required=True, help="a saved adapter or model folder")
+    visualize.add_argument("--base", type=Path, default=None, help="the base model (default: the config's pretrained)")
+    visualize.add_argument(
+        "--split", choices=("target_test", "target_val", "source_test", "source_val"), default="target_test"
+    )
+    visualize.add_argument("--windows", type=int, default=None, help="how many windows (default: evaluation.plot_scenes)")
+    visualize.add_argument("--seed", type=int, default=1, help="seed of the goal sampling")
+    visualize.add_argument(
+        "--out", type=Path, default=None, help="PNG (default: <output_dir>/plots/<checkpoint path>.png, and _goal_change)"
+    )
+    visualize.set_defaults(handler=_visualize)
+
     benchmark = subparsers.add_parser("benchmark", help="Methods x N_target x seeds -> results.jsonl and tables.")
     _add_config(benchmark)
     benchmark.add_argument("--no-resume", dest="resume", action="store_false", help="rerun runs already logged")
+    benchmark.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="run and tabulate only these seeds (default: adapt.seeds); a later run with more seeds reuses these runs",
+    )
     benchmark.set_defaults(handler=_benchmark)
 
     demo = subparsers.add_parser("demo", help="The whole protocol on the embedded synthetic world (CPU-sized).")
@@ -218,14 +241,39 @@ def _base_config(model):
     return getattr(model, "get_base_model", lambda: model)().config
 
 
-def _evaluation_path(config, checkpoint: Path, name: str) -> Path:
-    """``<output_dir>/evaluate/<checkpoint path, '/' → '__'>/<name>.json``: one file per model and setting."""
+def _evaluation_path(config, checkpoint: Path, name: str, folder: str = "evaluate") -> Path:
+    """``<output_dir>/<folder>/<checkpoint path, '/' → '__'>/<name>.json``: one file per model and setting."""
     try:
         where = checkpoint.resolve().relative_to(Path.cwd().resolve())
     except ValueError:
         where = checkpoint.resolve()
     slug = "__".join(part for part in where.parts if part not in ("/", ".."))
-    return config.output_dir / "evaluate" / slug / f"{name}.json"
+    return config.output_dir / folder / slug / f"{name}.json"
+
+
+@_reporting_config_errors
+def _visualize(args) -> int:
+    from peft_motion.training.protocol import plot_adaptation
+
+    config = _load(args)
+    if not (args.checkpoint / "config.json").is_file() and not (args.checkpoint / "adapter_config.json").is_file():
+        raise SystemExit(f"peft-motion visualize: {args.checkpoint} is not a saved model or adapter folder")
+    if args.windows is not None and args.windows < 1:
+        raise SystemExit(f"peft-motion visualize: --windows must be >= 1, got {args.windows}")
+    out = args.out or _evaluation_path(config, args.checkpoint, args.split, folder="plots").with_suffix(".png")
+    paths = plot_adaptation(
+        config,
+        _data(config),
+        args.checkpoint,
+        out,
+        label=args.checkpoint.name if args.checkpoint.name != "model" else args.checkpoint.parent.name,
+        seed=args.seed,
+        base_dir=args.base,
+        split=args.split,
+        count=args.windows,
+    )
+    print("Plots: " + ", ".join(str(p) for p in paths))
+    return 0
 
 
 @_reporting_config_errors
@@ -233,6 +281,8 @@ def _benchmark(args) -> int:
     from peft_motion.training.protocol import run_benchmark
 
     config = _load(args)
+    if args.seeds is not None:
+        config.adapt.seeds = tuple(args.seeds)
     result = run_benchmark(config, resume=args.resume)
     _print_benchmark(result)
     return 0
@@ -242,28 +292,17 @@ def _print_benchmark(result) -> None:
     print(result.markdown)
     print(f"Runs: {result.ran} ran, {result.skipped} already done")
     print(f"Results: {result.results}\nTables: {result.table_md}, {result.table_csv}\nPretrained: {result.pretrained}")
+    if result.plots:
+        print("Plots: " + ", ".join(str(p) for p in result.plots))
 
 
 @_reporting_config_errors
 def _demo(args) -> int:
-    from peft_motion.training.protocol import plot_adaptation, run_benchmark
+    from peft_motion.training.protocol import run_benchmark
 
     start = time.perf_counter()
     config = _load(args)
-    data = _data(config)
-    result = run_benchmark(config, data)
-    n_target, seed = max(config.adapt.n_target), config.adapt.seeds[0]
-    plots = [
-        plot_adaptation(
-            config,
-            data,
-            config.output_dir / "runs" / spec.name / f"n{n_target}" / f"seed{seed}" / "model",
-            config.output_dir / "plots" / f"{spec.name}_n{n_target}.png",
-            label=f"{spec.name}, N={n_target}",
-        )
-        for spec in config.adapt.methods
-    ]
+    result = run_benchmark(config, _data(config))
     _print_benchmark(result)
-    print("Plots: " + ", ".join(str(p) for p in plots))
     print(f"Demo wall time: {time.perf_counter() - start:.0f} s")
     return 0

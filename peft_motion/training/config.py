@@ -149,6 +149,7 @@ class MethodSpec:
     learning_rate: float
     options: dict = field(default_factory=dict)
     selection_window: int | None = None  # None: the adapt section's
+    n_target: tuple[int, ...] | None = None  # None: the adapt section's (a rank study may run only N = 30)
 
 
 @dataclass
@@ -162,11 +163,17 @@ class AdaptConfig(TrainConfig):
 
 @dataclass
 class EvaluationConfig:
-    """K samples per agent, sampling rounds averaged at test time, plots of a few test scenes."""
+    """K samples per agent, sampling rounds averaged at test time, plots of a few test scenes.
+
+    ``val_metric`` is what the per-epoch validation measures and model selection / early stopping read: ``ade``
+    (top-K ADE: whole trajectories, as the authors) or ``fde`` (top-K FDE of the sampled goals: no trajectory
+    decoding, several times cheaper per validation). Test metrics are always both.
+    """
 
     num_samples: int = 20
     num_rounds: int = 3
     val_rounds: int = 1
+    val_metric: str = "ade"
     plot_scenes: int = 4
     max_test_windows: int | None = None
 
@@ -261,6 +268,11 @@ def _methods(values: Any, path: Path, model_type: str, pretrain_only: bool = Fal
         selection_window = options.pop("selection_window", None)
         if selection_window is not None and (not isinstance(selection_window, int) or selection_window < 1):
             raise _fail(path, f"{where}.selection_window", f"expected an integer >= 1, got {selection_window!r}")
+        n_target = options.pop("n_target", None)
+        if n_target is not None:
+            if not isinstance(n_target, list) or not n_target:
+                raise _fail(path, f"{where}.n_target", f"expected a non-empty list of sample counts, got {n_target!r}")
+            n_target = tuple(_number(path, f"{where}.n_target", v, integer=True, low=1) for v in n_target)
         if "groups" in options:
             options["groups"] = normalise_groups(options["groups"], path, f"{where}.groups", model_type)
         specs.append(
@@ -270,6 +282,7 @@ def _methods(values: Any, path: Path, model_type: str, pretrain_only: bool = Fal
                 learning_rate=learning_rate,
                 options=options,
                 selection_window=selection_window,
+                n_target=n_target,
             )
         )
     return specs
@@ -459,6 +472,8 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
     for name in ("num_samples", "num_rounds", "val_rounds"):
         setattr(evaluation, name, _number(path, f"evaluation.{name}", getattr(evaluation, name), integer=True, low=1))
     evaluation.plot_scenes = _number(path, "evaluation.plot_scenes", evaluation.plot_scenes, integer=True, low=0)
+    if evaluation.val_metric not in ("ade", "fde"):
+        raise _fail(path, "evaluation.val_metric", f"expected 'ade' or 'fde', got {evaluation.val_metric!r}")
     _check_model_overrides(config)
     _check_method_options(config)
 
@@ -520,7 +535,8 @@ def _check_dataset_and_model(config: ExperimentConfig) -> None:
 
 def check_n_target(config: ExperimentConfig, num_target_train: int) -> None:
     """Every requested N_target must fit in the target training set."""
-    too_large = [n for n in config.adapt.n_target if n > num_target_train]
+    requested = {*config.adapt.n_target, *(n for m in config.adapt.methods for n in m.n_target or ())}
+    too_large = sorted(n for n in requested if n > num_target_train)
     if too_large:
         raise _fail(
             config.path,

@@ -98,7 +98,9 @@ def train(
     """Train with selection on validation ADE (smoothed over ``selection_window`` evaluations) and the configured
     schedule/early stop; resumes from its checkpoints."""
     evaluation = config.evaluation
-    metric, callbacks = selection_callbacks(f"min_ade_{evaluation.num_samples}", selection_window, settings.early_stop)
+    metric, callbacks = selection_callbacks(
+        f"min_{evaluation.val_metric}_{evaluation.num_samples}", selection_window, settings.early_stop
+    )
     evaluate_each_epoch = data_val is not None
     per_steps = {}
     if settings.eval_steps:
@@ -139,6 +141,7 @@ def train(
         channels_last=config.channels_last,
         precision=config.precision,
         batching=settings.batching,
+        validation_metric=evaluation.val_metric,
         callbacks=[*callbacks, LearningCurve()] if evaluate_each_epoch else [],
     )
     last = get_last_checkpoint(str(output_dir)) if resume and output_dir.is_dir() else None
@@ -315,10 +318,18 @@ def adapt(
     )
 
 
-def generalization_error(config: ExperimentConfig, data, seed: int, work_dir: Path, pretrained: Path | None = None):
-    """Metrics of the pretrained model on the target test set (no adaptation)."""
+def generalization_error(
+    config: ExperimentConfig,
+    data,
+    seed: int,
+    work_dir: Path,
+    pretrained: Path | None = None,
+    split: str = "target_test",
+):
+    """Metrics of the pretrained model, not adapted, on ``split`` (the target test set: the generalization error;
+    ``source_test``: the base on its own domain) and its parameter count."""
     model = load_model(config, pretrained or pretrained_checkpoint(config))
     trainer = evaluation_trainer(model, config, data.collator, work_dir, seed=seed)
-    return evaluate(trainer, data.target_test, config.evaluation.num_rounds), sum(
+    return evaluate(trainer, getattr(data, split), config.evaluation.num_rounds), sum(
         p.numel() for p in model.parameters()
     )

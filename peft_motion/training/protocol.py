@@ -1,15 +1,17 @@
 """The paper's few-shot protocol: methods × N_target × seeds from one pretrained model, resumable, tabulated.
 
-``run_benchmark`` pretrains (or loads) the source model, measures its generalization error on the target
-test set, adapts it with every configured method to every N_target with every seed, appends one JSON
-line per finished run to ``<output_dir>/results.jsonl`` (runs already there are skipped, so an
-interrupted benchmark resumes), and writes ``table.md`` / ``table.csv``. ``plot_adaptation`` draws a
-few target test scenes before and after one adaptation run. Under ``torchrun`` every process runs the
-loop (each Trainer spans all of them); only the main process writes.
+``run_benchmark`` pretrains (or loads) the source model, measures its error on its own domain (the source test
+set, when there is one) and its generalization error on the target test set, adapts it with every configured
+method to every N_target with every seed, appends one JSON line per finished run to
+``<output_dir>/results.jsonl`` (runs already there are skipped, so an interrupted benchmark resumes), and writes
+``table.md`` / ``table.csv``, with constant velocity on the target test set as reference rows (one guess, and the
+K-guess fan of ``peft_motion.baselines.CV_FAN``), and its plots (``write_plots``: for each method, a few target
+test scenes before and after adaptation and the goal-heatmap difference). Under ``torchrun`` every process runs
+the loop (each Trainer spans all of them); only the main process writes.
 """
 
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -25,10 +27,10 @@ from peft_motion.training.experiment import (
     pretrain,
     pretrained_checkpoint,
 )
-from peft_motion.training.results import GENERALIZATION, ResultsLog, run_id, write_tables
+from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, write_tables
 
 
-__all__ = ["BenchmarkResult", "plan_runs", "plot_adaptation", "run_benchmark"]
+__all__ = ["BenchmarkResult", "plan_runs", "plot_adaptation", "run_benchmark", "write_plots"]
 
 
 @dataclass
@@ -42,13 +44,19 @@ class BenchmarkResult:
     pretrained: Path
     ran: int
     skipped: int
+    plots: list[Path] = field(default_factory=list)
 
 
-def plan_runs(config: ExperimentConfig) -> list[tuple[str, int, int]]:
-    """``(method, n_target, seed)`` of every run, the generalization error (``n_target = 0``) first."""
+def plan_runs(config: ExperimentConfig, own_domain: bool = False) -> list[tuple[str, int, int]]:
+    """``(method, n_target, seed)`` of every run: first the base's error on its own domain (with ``own_domain``: the
+    data has a source test set; one run, the first seed) and its generalization error (``n_target = 0``, every
+    seed), then seed by seed each method at its N_target, so that an interrupted benchmark has whole seeds."""
     seeds = config.adapt.seeds
-    runs = [(GENERALIZATION, 0, seed) for seed in seeds]
-    runs += [(m.name, n, seed) for m in config.adapt.methods for n in config.adapt.n_target for seed in seeds]
+    runs = [(OWN_DOMAIN, 0, seeds[0])] if own_domain and seeds else []
+    runs += [(GENERALIZATION, 0, seed) for seed in seeds]
+    runs += [
+        (m.name, n, seed) for seed in seeds for m in config.adapt.methods for n in m.n_target or config.adapt.n_target
+    ]
     return runs
 
 
@@ -65,14 +73,17 @@ def run_settings(config: ExperimentConfig, run: tuple[str, int, int], pretrained
     method, n_target, seed = run
     if method == GENERALIZATION:
         return settings_digest({**generalization_settings(config, pretrained), "seed": seed})
+    if method == OWN_DOMAIN:
+        return settings_digest({**generalization_settings(config, pretrained), "seed": seed, "split": "source_test"})
     return settings_digest(adaptation_settings(config, config.method(method), n_target, seed, pretrained))
 
 
 def _run_one(config: ExperimentConfig, data, run: tuple[str, int, int], pretrained: Path, resume: bool = True) -> dict:
     method, n_target, seed = run
     run_dir = config.output_dir / "runs" / method / f"n{n_target}" / f"seed{seed}"
-    if method == GENERALIZATION:
-        metrics, total = generalization_error(config, data, seed, run_dir, pretrained)
+    if method in (GENERALIZATION, OWN_DOMAIN):
+        split = "target_test" if method == GENERALIZATION else "source_test"
+        metrics, total = generalization_error(config, data, seed, run_dir, pretrained, split=split)
         record = {"method": method, "n_target": 0, "seed": seed, "metrics": metrics, "trainable": 0, "total": total}
     else:
         record = adapt(config, data, config.method(method), n_target, seed, run_dir, pretrained, resume).record()
@@ -172,9 +183,11 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
         move_aside(log.path, "a fresh run was asked for (--no-resume)")
     state.wait_for_everyone()
     pretrained = _ensure_pretrained(config, data, resume).resolve()
-    digests = {run_id(*run): run_settings(config, run, pretrained) for run in plan_runs(config)}
+    source_test = getattr(data, "source_test", None)
+    planned = plan_runs(config, own_domain=source_test is not None and len(source_test) > 0)
+    digests = {run_id(*run): run_settings(config, run, pretrained) for run in planned}
     done = log.load(digests)
-    pending = [run for run in plan_runs(config) if run_id(*run) not in done]
+    pending = [run for run in planned if run_id(*run) not in done]
     workers = min(config.workers, len(pending)) if state.num_processes == 1 else 1
     progress = tqdm(
         total=len(pending),
@@ -194,7 +207,7 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
         _run_all(config, data, pending, pretrained, workers, resume, sink)
     progress.close()
     records = list(log.load(digests).values())
-    paths = (None, None, "")
+    paths, plots = (None, None, ""), []
     if state.is_main_process:
         k = config.evaluation.num_samples
         paths = write_tables(
@@ -203,7 +216,9 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
             metrics=(f"min_fde_{k}", f"min_ade_{k}"),
             methods=[m.name for m in config.adapt.methods],
             unit=_metric_unit(config),
+            references=constant_velocity_rows(data, k),
         )
+        plots = write_plots(config, data)
     state.wait_for_everyone()
     table_md, table_csv, markdown = paths
     return BenchmarkResult(
@@ -214,7 +229,26 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
         pretrained=pretrained,
         ran=len(pending),
         skipped=len(done),
+        plots=plots,
     )
+
+
+def constant_velocity_rows(data, k: int) -> dict[str, dict[str, float]]:
+    """Constant velocity on the target test set, as table rows: one guess, and the ``k``-guess fan (each scored
+    with the table's top-``k`` metric names). Empty for data without trajectories in pixels (Level 5)."""
+    from peft_motion.baselines import CV_FAN, constant_velocity_errors
+
+    windows = getattr(data, "windows", None)
+    if windows is None or not hasattr(windows, "xy"):
+        return {}
+    ids = data.target_test.indices
+    one = constant_velocity_errors(windows, ids)
+    fan = constant_velocity_errors(windows, ids, k, **CV_FAN)
+    spread = f"±{CV_FAN['angle_spread']:g}°, ±{CV_FAN['speed_spread']:.0%} speed"
+    return {
+        "constant velocity (1 guess)": {f"min_{e}_{k}": one[f"min_{e}_1"] for e in ("ade", "fde")},
+        f"constant velocity, {k}-guess fan ({spread})": {f"min_{e}_{k}": fan[f"min_{e}_{k}"] for e in ("ade", "fde")},
+    }
 
 
 def _metric_unit(config: ExperimentConfig) -> str:
@@ -222,33 +256,78 @@ def _metric_unit(config: ExperimentConfig) -> str:
     return "metres, open loop" if config.data.dataset == "l5" else "original pixels"
 
 
-def _predict(model, batch, num_samples: int, seed: int) -> torch.Tensor:
+def _forecasts(model, batch, num_samples: int, seed: int):
     generator = torch.Generator().manual_seed(seed)
     model.eval()
     return model.predict(
         batch["scene"], batch["observed_maps"], observed=batch["observed"], num_goals=num_samples, generator=generator
-    ).trajectories
+    )
+
+
+def _plot_batch(config: ExperimentConfig, data, split: str, count: int | None = None):
+    dataset = getattr(data, split)
+    count = min(config.evaluation.plot_scenes if count is None else count, len(dataset))
+    if count < 1:
+        raise ValueError(f"nothing to plot: {split} has {len(dataset)} windows and {count} were asked for")
+    return data.collator([dataset[i] for i in range(count)])
 
 
 def plot_adaptation(
-    config: ExperimentConfig, data, adapted_dir: Path, out_path: Path, label: str = "adapted", seed: int = 1
-) -> Path:
-    """PNG of ``evaluation.plot_scenes`` target test windows: pretrained vs adapted predictions."""
-    from peft_motion.viz import plot_before_after, save_figure
+    config: ExperimentConfig,
+    data,
+    adapted_dir: Path,
+    out_path: Path,
+    label: str = "adapted",
+    seed: int = 1,
+    base_dir: Path | None = None,
+    split: str = "target_test",
+    count: int | None = None,
+) -> list[Path]:
+    """Two PNGs of the first ``count`` (default ``evaluation.plot_scenes``) windows of ``split``, for the model or
+    adapter in ``adapted_dir`` against the base (``base_dir``, default the experiment's pretrained model):
+    ``out_path``, the pretrained and the adapted predictions side by side, and ``<stem>_goal_change.png``, the
+    paper's goal-heatmap difference (adapted − pretrained goal probability, with the adapted predictions)."""
+    from peft_motion.viz import goal_probability_map, plot_before_after, plot_goal_change, save_figure
 
-    count = min(config.evaluation.plot_scenes, len(data.target_test))
-    batch = data.collator([data.target_test[i] for i in range(count)])
-    before = _predict(load_model(config, pretrained_checkpoint(config)), batch, config.evaluation.num_samples, seed)
-    after = _predict(load_model(config, adapted_dir), batch, config.evaluation.num_samples, seed)
+    batch = _plot_batch(config, data, split, count)
+    base = load_model(config, base_dir or pretrained_checkpoint(config))
+    adapted = load_model(config, adapted_dir)
+    before, after = (_forecasts(model, batch, config.evaluation.num_samples, seed) for model in (base, adapted))
+    temperature = getattr(getattr(base, "config", None), "temperature", 1.0)
+    goal_before, goal_after = (goal_probability_map(p.goal_logits, temperature) for p in (before, after))
     samples = [
         {
             "scene": batch["scene"][i],
             "observed": batch["observed"][i],
             "future": batch["future"][i],
-            "before": before[i],
-            "after": after[i],
+            "before": before.trajectories[i],
+            "after": after.trajectories[i],
             "label": f"window {int(batch['sample_id'][i])}",
         }
-        for i in range(count)
+        for i in range(len(batch["scene"]))
     ]
-    return save_figure(plot_before_after(samples, titles=("pretrained", label)), out_path)
+    out_path = Path(out_path)
+    paths = [save_figure(plot_before_after(samples, titles=("pretrained", label)), out_path)]
+    changes = [
+        {**sample, "predictions": sample["after"], "before": goal_before[i], "after": goal_after[i]}
+        for i, sample in enumerate(samples)
+    ]
+    title = f"{label}: adapted − pretrained goal probability"
+    paths.append(save_figure(plot_goal_change(changes, title=title), out_path.with_name(f"{out_path.stem}_goal_change.png")))
+    return paths
+
+
+def write_plots(config: ExperimentConfig, data) -> list[Path]:
+    """The benchmark's figures (``<output_dir>/plots``): :func:`plot_adaptation` of each method's run at the largest
+    N_target with the first seed, where that run's model exists. None for data without scene maps (Level 5) or with
+    ``evaluation.plot_scenes: 0``."""
+    if config.data.dataset == "l5" or not config.evaluation.plot_scenes or not config.adapt.seeds:
+        return []
+    paths, seed = [], config.adapt.seeds[0]
+    for spec in config.adapt.methods:
+        n_target = max(spec.n_target or config.adapt.n_target)
+        model_dir = config.output_dir / "runs" / spec.name / f"n{n_target}" / f"seed{seed}" / "model"
+        if (model_dir / "config.json").is_file() or (model_dir / "adapter_config.json").is_file():
+            out = config.output_dir / "plots" / f"{spec.name}_n{n_target}.png"
+            paths += plot_adaptation(config, data, model_dir, out, label=f"{spec.name}, N={n_target}", seed=seed)
+    return paths

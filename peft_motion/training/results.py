@@ -1,9 +1,11 @@
 """The benchmark's results: one JSON line per finished run (append-only, resumable) and the paper-style tables.
 
 A run is identified by ``(method, n_target, seed)``; the generalization error (the pretrained model on the
-target test set, no adaptation) is stored under ``GENERALIZATION`` with ``n_target = 0``. Tables give the
-mean ± std over seeds per method and N_target, the generalization-error row and the trainable-parameter
-count per method, as markdown and as CSV (long format).
+target test set, no adaptation) is stored under ``GENERALIZATION`` and the base's error on its own domain (the
+source test set) under ``OWN_DOMAIN``, both with ``n_target = 0``. Tables give the mean ± std over seeds per
+method and N_target, reference rows first (constant velocity and any other fixed baseline, the base on its own
+domain, the generalization error) and the trainable-parameter count per method, as markdown and as CSV (long
+format).
 """
 
 import csv
@@ -17,9 +19,14 @@ from pathlib import Path
 import numpy as np
 
 
-__all__ = ["GENERALIZATION", "ResultsLog", "run_id", "summarize", "write_tables"]
+__all__ = ["GENERALIZATION", "OWN_DOMAIN", "ResultsLog", "run_id", "summarize", "write_tables"]
 
 GENERALIZATION = "generalization"
+OWN_DOMAIN = "base_own_domain"
+_REFERENCE_RUNS = {
+    OWN_DOMAIN: "base on its own domain (source test)",
+    GENERALIZATION: "generalization error (no adaptation)",
+}
 
 
 def run_id(method: str, n_target: int, seed: int) -> str:
@@ -93,7 +100,9 @@ def summarize(records, metric: str) -> dict[tuple[str, int], dict]:
     }
 
 
-def _markdown_table(summary: dict, metric: str, methods: list[str], n_targets: list[int], unit: str) -> str:
+def _markdown_table(
+    summary: dict, metric: str, methods: list[str], n_targets: list[int], unit: str, references: dict
+) -> str:
     header = ["method", "trainable params", *[f"N={n}" for n in n_targets]]
     lines = [
         f"Top-{metric.rsplit('_', 1)[-1]} {metric.split('_')[1].upper()} ({unit}), mean ± std over seeds",
@@ -105,11 +114,13 @@ def _markdown_table(summary: dict, metric: str, methods: list[str], n_targets: l
     def cell(stats):
         return "—" if stats is None else f"{stats['mean']:.2f} ± {stats['std']:.2f}"
 
-    generalization = summary.get((GENERALIZATION, 0))
-    if generalization is not None:
-        lines.append(
-            f"| generalization error (no adaptation) | 0 | {' | '.join([cell(generalization)] * len(n_targets))} |"
-        )
+    for label, values in references.items():
+        if metric in values:
+            lines.append(f"| {label} | 0 | {' | '.join([f'{values[metric]:.2f}'] * len(n_targets))} |")
+    for name, label in _REFERENCE_RUNS.items():
+        stats = summary.get((name, 0))
+        if stats is not None:
+            lines.append(f"| {label} | 0 | {' | '.join([cell(stats)] * len(n_targets))} |")
     for method in methods:
         trainable = next((s["trainable"] for (m, _), s in summary.items() if m == method), None)
         cells = [cell(summary.get((method, n))) for n in n_targets]
@@ -123,16 +134,22 @@ def write_tables(
     metrics=("min_fde_20", "min_ade_20"),
     unit: str = "original pixels",
     methods: list[str] | None = None,
+    references: dict[str, dict[str, float]] | None = None,
 ) -> tuple[Path, Path, str]:
-    """Write ``table.md`` and ``table.csv`` under ``out_dir``; returns both paths and the markdown text."""
+    """Write ``table.md`` and ``table.csv`` under ``out_dir``; returns both paths and the markdown text.
+
+    ``references`` maps a row label to fixed metric values (no seeds), such as constant velocity on the test set.
+    """
     records = list(records)
-    adapted = [r for r in records if r["method"] != GENERALIZATION]
+    references = references or {}
+    adapted = [r for r in records if r["method"] not in _REFERENCE_RUNS]
     methods = methods or list(dict.fromkeys(r["method"] for r in adapted))
     n_targets = sorted({int(r["n_target"]) for r in adapted})
     sections, rows = [], []
     for metric in metrics:
         summary = summarize(records, metric)
-        sections.append(_markdown_table(summary, metric, methods, n_targets, unit))
+        sections.append(_markdown_table(summary, metric, methods, n_targets, unit, references))
+        rows += [[label, 0, 0, metric, values[metric], 0.0, 1] for label, values in references.items() if metric in values]
         for (method, n_target), stats in sorted(summary.items()):
             rows.append([method, n_target, stats["trainable"], metric, stats["mean"], stats["std"], stats["runs"]])
     markdown = "\n\n".join(sections) + "\n"

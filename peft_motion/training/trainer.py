@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, TrainerCallback, TrainingArguments
 
-from peft_motion.metrics import topk_displacement_errors
+from peft_motion.metrics import min_fde_k, topk_displacement_errors
 from peft_motion.precision import autocast, resolve_precision
 
 
@@ -29,6 +29,7 @@ __all__ = [
 
 BATCHINGS = ("random", "scene")
 LR_SCHEDULES = ("constant", "step", "one_cycle")
+VALIDATION_METRICS = ("ade", "fde")
 """``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
 
 _MODEL_INPUTS = ("scene", "observed_maps")
@@ -89,9 +90,10 @@ def early_stopping(patience: int | None) -> list:
 class SmoothedSelection(TrainerCallback):
     """Model selection on the mean of the last ``window`` validation values of ``metric`` (the authors' ``--smooth_val``).
 
-    Each evaluation gets ``eval_smoothed_<metric>`` (the mean over the last ``min(window, evaluations so far)``
-    values), which ``metric_for_best_model="smoothed_<metric>"`` and early stopping then read. Unlike the authors'
-    code, the checkpoint kept is the one of the epoch that scored best, not the weights of five epochs earlier.
+    Each evaluation gets ``eval_smoothed_<metric>``: the mean of the last ``window`` values, or ``inf`` while fewer
+    than ``window`` exist (as the authors', no epoch before the window is full can be selected), which
+    ``metric_for_best_model="smoothed_<metric>"`` and early stopping then read. Unlike the authors' code, the
+    checkpoint kept is the one of the epoch that scored best, not the weights of five epochs earlier.
     Add it before :class:`EarlyStoppingCallback` so that the smoothed value exists when that one reads it.
     """
 
@@ -101,12 +103,18 @@ class SmoothedSelection(TrainerCallback):
         self.metric, self.window = metric, window
         self.history: list[float] = []
 
+    def on_train_begin(self, args, state, control, **kwargs):
+        # A resumed run's earlier validations are in the restored log: the window continues where it stopped.
+        key = f"eval_{self.metric}"
+        self.history = [float(entry[key]) for entry in state.log_history if key in entry]
+
     def on_evaluate(self, args, state, control, metrics=None, **kwargs):
         value = (metrics or {}).get(f"eval_{self.metric}")
         if value is not None:  # other evaluations (a test set with another prefix) are left alone
             self.history.append(float(value))
             recent = self.history[-self.window :]
-            metrics[f"eval_smoothed_{self.metric}"] = sum(recent) / len(recent)
+            full = len(recent) == self.window
+            metrics[f"eval_smoothed_{self.metric}"] = sum(recent) / len(recent) if full else float("inf")
 
 
 class LearningCurve(TrainerCallback):
@@ -173,6 +181,10 @@ class MotionTrainer(Trainer):
         batching: ``random`` (batches drawn from the whole training set, the Trainer's sampler) or ``scene`` (each
             batch from one scene and one augmentation, shuffled per epoch: the authors' whole-scene loader; needs a
             dataset with ``group_ids``, such as ``TrajectoryDataset``).
+        validation_metric: ``ade`` (the per-epoch validation forecasts whole trajectories, as the authors') or
+            ``fde`` (it samples the goals only and reports ``eval_min_fde_K``: no trajectory decoding, which is most
+            of a forecast's cost; select with ``metric_for_best_model="min_fde_K"``). Test evaluations (another
+            ``metric_key_prefix``) and ``predict`` always forecast whole trajectories.
         precision: ``fp32``, ``bf16`` (the forward passes of training, evaluation and ``predict`` under a bfloat16
             autocast; loss, sampling and k-means stay float32) or ``auto`` (``bf16`` where the device computes it
             natively, e.g. a CPU with AMX). ``self.precision`` holds the resolved value.
@@ -193,8 +205,11 @@ class MotionTrainer(Trainer):
         channels_last: bool | None = None,
         precision: str = "fp32",
         batching: str = "random",
+        validation_metric: str = "ade",
         **kwargs,
     ):
+        if validation_metric not in VALIDATION_METRICS:
+            raise ValueError(f"validation_metric: expected one of {VALIDATION_METRICS}, got {validation_metric!r}")
         if batching not in BATCHINGS:
             raise ValueError(f"batching: expected one of {BATCHINGS}, got {batching!r}")
         if lr_schedule not in LR_SCHEDULES:
@@ -204,6 +219,8 @@ class MotionTrainer(Trainer):
         super().__init__(*args, **kwargs)
         self.precision = resolve_precision(precision, self.args.device.type)
         self.batching = batching
+        self.validation_metric = validation_metric
+        self._goals_only = False
         if channels_last is None:
             channels_last = self.args.device.type == "cpu"
         if channels_last and hasattr(self.model, "memory_format"):
@@ -271,6 +288,15 @@ class MotionTrainer(Trainer):
                 outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
         return (outputs.loss, outputs) if return_outputs else outputs.loss
 
+    def evaluate(self, eval_dataset=None, ignore_keys=None, metric_key_prefix: str = "eval"):
+        """The Trainer's evaluation; with ``validation_metric="fde"`` the per-epoch validation (prefix ``eval``)
+        samples goals only (no trajectory decoding) and reports ``min_fde_K`` alone."""
+        self._goals_only = self.validation_metric == "fde" and metric_key_prefix == "eval"
+        try:
+            return super().evaluate(eval_dataset, ignore_keys=ignore_keys, metric_key_prefix=metric_key_prefix)
+        finally:
+            self._goals_only = False
+
     def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
         """Loss only, or the sampled forecasts and their ground truth.
 
@@ -278,17 +304,17 @@ class MotionTrainer(Trainer):
         (B, K, T, 2)`` and ``goals (B, K, 2)`` in model pixels (with ``num_rounds > 1`` a rounds axis after B),
         ``future (B, T, 2)`` in model pixels, ``pixel_scale (B,)`` to original units, ``availability (B, T)``
         (all ones but for Level 5 targets) and each window's ``sample_id``. ``compute_metrics`` and ``Trainer.predict``
-        receive these.
+        receive these. A goals-only validation (``validation_metric="fde"``) returns ``(goals,)`` as predictions.
         """
         inputs = self._prepare_inputs(inputs)
         with torch.no_grad():
             if prediction_loss_only:
                 return self.compute_loss(model, inputs).detach(), None, None
             rounds = [self._forecast(model, inputs, r) for r in range(self.num_rounds)]
-        trajectories, goals = (torch.stack([r[i] for r in rounds], dim=1) for i in (0, 1))
+        outputs = tuple(torch.stack([r[i] for r in rounds], dim=1) for i in range(len(rounds[0])))
         if self.num_rounds == 1:
-            trajectories, goals = trajectories[:, 0], goals[:, 0]
-        return None, (trajectories, goals), self._ground_truth(inputs)
+            outputs = tuple(output[:, 0] for output in outputs)
+        return None, outputs, self._ground_truth(inputs)
 
     def _forecast(self, model, inputs, round_index: int) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.accelerator.unwrap_model(model)
@@ -303,14 +329,15 @@ class MotionTrainer(Trainer):
         # Seeded by (seed, round, first window id): the same draws whatever the batch order or process count.
         generator = torch.Generator(device=inputs["scene"].device)
         generator.manual_seed(self.args.seed * 1_000_003 + round_index * 10_007 + int(inputs["sample_id"][0]))
-        prediction = model.predict(
+        sample = model.sample_goals if self._goals_only else model.predict
+        prediction = sample(
             **{key: inputs[key] for key in _MODEL_INPUTS},
             observed=inputs["observed"],
             num_goals=self.num_samples,
             generator=generator,
             precision=self.precision,
         )
-        return prediction.trajectories, prediction.goals
+        return (prediction.goals,) if self._goals_only else (prediction.trajectories, prediction.goals)
 
     @staticmethod
     def _ground_truth(inputs) -> tuple[torch.Tensor, ...]:
@@ -333,8 +360,14 @@ class MotionTrainer(Trainer):
         """
         from peft_motion.training.l5 import open_loop_errors
 
-        trajectories, goals = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.predictions)
         future, pixel_scale, availability = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.label_ids[:3])
+        if len(eval_prediction.predictions) == 1:  # a goals-only validation
+            goals = torch.as_tensor(np.asarray(eval_prediction.predictions[0]))
+            goals = goals[:, None] if goals.ndim == 3 else goals
+            name = f"min_fde_{self.num_samples}"
+            fde = sum(float(min_fde_k(goals[:, r], future[:, -1], pixel_scale).double().mean()) for r in range(goals.shape[1]))
+            return {name: fde / goals.shape[1]}
+        trajectories, goals = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.predictions)
         if trajectories.ndim == 4:  # one round
             trajectories, goals = trajectories[:, None], goals[:, None]
         planner = not bool((availability == 1).all())

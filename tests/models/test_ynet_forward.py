@@ -94,6 +94,17 @@ def test_predict_shapes_and_seeded_determinism(kind, preset, overrides, k, n_way
     assert ((x >= 0) & (x <= 63) & (y >= 0) & (y <= 31)).all()
 
 
+def test_sample_goals_draws_the_goals_of_predict_without_decoding_trajectories(kind):
+    model = tiny_model(kind, num_goals=4)
+    batch = make_batch(model, height=32, width=32)
+    goals_only, full = (
+        method(batch["scene"], batch["observed_maps"], batch["observed"], generator=torch.Generator().manual_seed(3))
+        for method in (model.sample_goals, model.predict)
+    )
+    assert goals_only.trajectories is None
+    assert torch.equal(goals_only.goals, full.goals) and torch.equal(goals_only.goal_logits, full.goal_logits)
+
+
 def test_predict_defaults_to_config_num_goals(kind):
     model = tiny_model(kind, num_goals=3)
     batch = make_batch(model, batch=1, height=32, width=32)

@@ -34,10 +34,20 @@ def test_every_shipped_experiment_config_loads(path):
     assert (config.adapt.methods or pretrain_only) and config.adapt.batch_size >= 10 or path.stem == "demo"
 
 
-def test_paper_learning_rates_per_method_in_sdd_ped_to_biker():
-    config = load_experiment_config(EXPERIMENTS / "sdd_ped_to_biker.yaml")
+@pytest.mark.parametrize("name", ["sdd_ped_to_biker.yaml", "sdd_ped_to_biker_real.yaml"])
+def test_sdd_ped_to_biker_configs_use_the_authors_scripts_settings(name):
+    config = load_experiment_config(EXPERIMENTS / name)
     rates = {m.name: m.learning_rate for m in config.adapt.methods}
-    assert rates == {"full": 5e-5, "encoder": 5e-4, "parallel": 5e-5, "mosa": 3e-3}
+    assert {k: rates[k] for k in ("full", "encoder", "parallel", "mosa")} == {
+        "full": 5e-5,
+        "encoder": 5e-4,
+        "parallel": 5e-5,
+        "mosa": 3e-3,
+    }
+    mosa = config.method("mosa")
+    assert mosa.options["r"] == 1 and mosa.selection_window == 9  # mosa_1 with --smooth_val
+    assert (config.adapt.epochs, config.adapt.early_stop, config.adapt.lr_milestones) == (100, 30, (20,))
+    assert config.data.source.get("labels") == ["Pedestrian"] and "exclude_scenes" not in config.data.source
     assert config.adapt.lr_schedule == "step" and config.adapt.lr_milestones == (20,)
     assert config.adapt.early_stop == 30 and config.adapt.batch_size == 10
 
@@ -74,6 +84,9 @@ def test_missing_config_file_is_a_clear_error(tmp_path):
             r"full.selection_window",
         ),
         ("root: world}", "root: world, colour: red}", r"'data'.*unknown keys \['colour'\]"),
+        ("name: t", "name: t\nevaluation: {val_metric: loss}", r"evaluation.val_metric.*'ade' or 'fde'"),
+        ("full: {learning_rate: 5.0e-5}", "full: {learning_rate: 5.0e-5, n_target: 30}", r"full.n_target.*list"),
+        ("full: {learning_rate: 5.0e-5}", "full: {learning_rate: 5.0e-5, n_target: [0]}", r"full.n_target.*>= 1"),
     ],
 )
 def test_bad_config_fields_are_named_in_the_error(tmp_path, old, new, message):
@@ -88,6 +101,26 @@ def test_n_target_larger_than_target_training_set_is_rejected(tmp_path):
     check_n_target(config, 50)
     with pytest.raises(ConfigError, match=r"\[50\] larger than the target training set \(49"):
         check_n_target(config, 49)
+
+
+def test_a_method_may_run_its_own_n_target_which_is_checked_and_planned_seed_by_seed(tmp_path):
+    from peft_motion.training.protocol import plan_runs
+
+    text = MINIMAL.replace("n_target: [5]", "n_target: [5]\n  seeds: [1, 2]").replace(
+        "groups: S+F}", "groups: S+F, n_target: [7]}"
+    )
+    config = load_experiment_config(_write(tmp_path, text))
+    with pytest.raises(ConfigError, match=r"\[7\] larger than the target training set \(6"):
+        check_n_target(config, 6)
+    assert plan_runs(config, own_domain=True) == [
+        ("base_own_domain", 0, 1),
+        ("generalization", 0, 1),
+        ("generalization", 0, 2),
+        ("full", 5, 1),
+        ("mosa_S+F", 7, 1),
+        ("full", 5, 2),
+        ("mosa_S+F", 7, 2),
+    ]
 
 
 def test_checkpoint_of_another_architecture_does_not_fit(tmp_path):

@@ -4,7 +4,7 @@ import csv
 
 import pytest
 
-from peft_motion.training.results import GENERALIZATION, ResultsLog, run_id, summarize, write_tables
+from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, summarize, write_tables
 
 
 def _record(method, n, seed, fde, trainable=7):
@@ -58,3 +58,18 @@ def test_tables_have_generalization_row_params_and_every_n(tmp_path):
     rows = list(csv.DictReader(csv_path.open()))
     assert {(r["method"], r["n_target"], r["metric"]) for r in rows} >= {("mosa", "20", "min_ade_20")}
     assert float(next(r for r in rows if r["method"] == "full" and r["metric"] == "min_ade_20")["mean"]) == 2.75
+
+
+def test_reference_rows_come_first_and_methods_without_an_n_show_a_dash(tmp_path):
+    records = [_record(OWN_DOMAIN, 0, 1, 3.0, 0), _record(GENERALIZATION, 0, 1, 9.0, 0)]
+    records += [_record("mosa", n, 1, 5.0) for n in (10, 30)] + [_record("mosa_r3", 30, 1, 4.0)]
+    references = {"constant velocity (1 guess)": {"min_fde_20": 40.0, "min_ade_20": 20.0}}
+    _, csv_path, markdown = write_tables(records, tmp_path, references=references)
+    fde = markdown.split("\n\n")[1]  # the FDE table's rows
+    lines = [line for line in fde.splitlines() if line.startswith("| ") and not line.startswith("| method")]
+    assert lines[0] == "| constant velocity (1 guess) | 0 | 40.00 | 40.00 |"
+    assert lines[1] == "| base on its own domain (source test) | 0 | 3.00 ± 0.00 | 3.00 ± 0.00 |"
+    assert lines[2].startswith("| generalization error (no adaptation) |")
+    assert lines[4] == "| mosa_r3 | 7 | — | 4.00 ± 0.00 |"
+    rows = list(csv.DictReader(csv_path.open()))
+    assert any(r["method"] == "constant velocity (1 guess)" and r["metric"] == "min_ade_20" for r in rows)

@@ -105,14 +105,14 @@ def test_best_validation_ade_checkpoint_is_reloaded_at_the_end(tiny_setup, tmp_p
     assert trainer.evaluate()["eval_min_ade_5"] == pytest.approx(best)
 
 
-def test_smoothed_selection_averages_the_last_window_of_validation_ades():
+def test_smoothed_selection_averages_the_last_window_of_validation_ades_once_it_is_full():
     callback = SmoothedSelection("min_ade_5", window=2)
     seen = []
     for value in (5.0, 1.0, 9.0, 9.0):
         metrics = {"eval_min_ade_5": value}
         callback.on_evaluate(None, None, None, metrics=metrics)
         seen.append(metrics["eval_smoothed_min_ade_5"])
-    assert seen == [5.0, 3.0, 5.0, 9.0]
+    assert seen == [float("inf"), 3.0, 5.0, 9.0]  # the first epoch can never be selected
     test_metrics = {"test_min_ade_5": 1.0}
     callback.on_evaluate(None, None, None, metrics=test_metrics)  # another prefix: untouched, not recorded
     assert test_metrics == {"test_min_ade_5": 1.0} and len(callback.history) == 4
@@ -126,9 +126,10 @@ def test_smoothed_selection_keeps_the_checkpoint_with_the_best_smoothed_ade(tiny
     trainer.train()
     raw = [e["eval_min_ade_5"] for e in trainer.state.log_history if "eval_min_ade_5" in e]
     assert callbacks[0].history == pytest.approx(raw) and len(raw) == 3
-    smoothed = [raw[0], (raw[0] + raw[1]) / 2, (raw[1] + raw[2]) / 2]
+    smoothed = [float("inf"), (raw[0] + raw[1]) / 2, (raw[1] + raw[2]) / 2]  # epoch 1: window not yet full
     assert trainer.state.best_metric == pytest.approx(min(smoothed))
     best_epoch = smoothed.index(min(smoothed)) + 1
+    assert best_epoch > 1
     assert trainer.state.best_model_checkpoint.endswith(f"checkpoint-{best_epoch * 2}")  # 8 windows / batch 4
 
 
@@ -157,6 +158,27 @@ def test_interrupted_training_resumes_from_checkpoint_to_the_same_weights(tiny_s
     assert resumed.state.global_step == reference.state.global_step
     for (name, a), b in zip(reference.model.state_dict().items(), resumed.model.state_dict().values()):
         torch.testing.assert_close(a, b, msg=name)
+
+
+def test_smoothed_selection_resumed_mid_run_selects_as_an_uninterrupted_run(tiny_setup, tmp_path):
+    config, data = tiny_setup
+
+    def run(out, interrupt):
+        metric, callbacks = selection_callbacks("min_ade_5", 2, None)
+        extra = [_Interrupt()] if interrupt else []
+        trainer = _trainer(config, data, out, epochs=3, callbacks=callbacks + extra, metric_for_best_model=metric)
+        return trainer, callbacks[0]
+
+    reference, reference_selection = run(tmp_path / "reference", False)
+    reference.train()
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path / "run", True)[0].train()
+    resumed, resumed_selection = run(tmp_path / "run", False)
+    resumed.train(resume_from_checkpoint=True)
+    assert len(resumed_selection.history) == 3
+    assert resumed_selection.history == pytest.approx(reference_selection.history)
+    assert resumed.state.best_metric == pytest.approx(reference.state.best_metric)
+    assert resumed.state.best_model_checkpoint.rsplit("-", 1)[1] == reference.state.best_model_checkpoint.rsplit("-", 1)[1]
 
 
 def test_peft_wrapped_mosa_model_trains_only_adapters_and_evaluates(tiny_setup, tmp_path):
@@ -251,3 +273,22 @@ def test_compute_metrics_receives_forecasts_and_futures_per_round(tiny_setup, tm
     n = len(data.target_val)
     assert seen["predictions"] == [(n, 2, 5, 12, 2), (n, 2, 5, 2)]
     assert seen["labels"] == [(n, 12, 2), (n,), (n, 12), (n,)]
+
+
+def test_fde_validation_samples_goals_only_and_selects_on_fde(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    trainer = _trainer(config, data, tmp_path, epochs=2, metric_for_best_model="min_fde_5")
+    trainer.validation_metric = "fde"
+    trainer.train()
+    validations = [e for e in trainer.state.log_history if "eval_min_fde_5" in e]
+    assert len(validations) == 2 and not any("eval_min_ade_5" in e for e in validations)
+    assert trainer.state.best_metric == pytest.approx(min(e["eval_min_fde_5"] for e in validations))
+    full = _trainer(config, data, tmp_path / "full", model=trainer.model).evaluate()
+    assert full["eval_min_fde_5"] == pytest.approx(trainer.evaluate()["eval_min_fde_5"])  # the same goal draws
+    test = trainer.evaluate(metric_key_prefix="test")
+    assert {"test_min_ade_5", "test_min_fde_5"} <= set(test)  # test evaluations forecast whole trajectories
+
+
+def test_validation_metric_is_checked():
+    with pytest.raises(ValueError, match="validation_metric"):
+        MotionTrainer(model=torch.nn.Linear(1, 1), validation_metric="mse")
