@@ -1,17 +1,16 @@
-# `make demo`: the whole protocol on the embedded synthetic world, sized for 2 CPU cores (< 15 min).
-# Source style: synthetic pedestrians (all videos); target style: synthetic cyclists; Y-Net pretrained on
-# the source, then adapted with FT, ET, PA and MoSA at N_target = 10, 20, 30 with three seeds.
+# `make demo`: the paper's few-shot protocol on the embedded synthetic world, sized for 2 CPU cores (< 15 min).
+# Source style: synthetic pedestrians; target style: synthetic cyclists. The base is the zoo's
+# model_zoo/ynet_synthetic_demo (experiments/demo_base.yaml: this world's pedestrians, this data split), which
+# forecasts its own domain; the demo adapts it with FT, ET, PA and MoSA at N_target = 10, 20, 30, three seeds,
+# and prints the table with the constant-velocity, own-domain and generalization rows.
 #
-# What is the paper's and what is CPU-sized:
-# - paper: learning rates per method (FT 5e-5, ET 5e-4, PA 5e-5, MoSA 3e-3, rank 3), Adam, batch 10,
-#   the step decay (x0.1 after epoch 20) and early stop (30 epochs) settings; top-20 ADE/FDE, authors'
-#   convention; selection on validation ADE.
-# - CPU-sized: crop mode (a crop_size window around the last observed position instead of the whole
-#   scene), resize 0.125 instead of 0.25 (so a cyclist's 12-step future stays inside the crop), a
-#   narrower network (encoder 16-16-32-32-32, decoder 32-32-32-16-16), 8 adaptation epochs (so the step
-#   decay at epoch 20 and the early stop of 30 never trigger: the schedule is effectively constant), the
-#   pretraining rate (see pretrain.learning_rate), a capped pretraining set, 10 validation and 60
-#   test windows, one sampling round at test time instead of three.
+# What is the paper's (the authors' scripts/sdd/ped_to_biker) and what is CPU-sized:
+# - paper: learning rates per method (FT 5e-5, ET 5e-4, PA 5e-5, MoSA rank 1 at 3e-3 with the smoothed selection
+#   over 9 validations), Adam, batch 10, 100 epochs, early stop 30, x0.1 after epoch 20; top-20 ADE/FDE in
+#   original pixels (the authors' convention); model selection on validation.
+# - CPU-sized: a narrow network (encoder 16-16-32-32-32, decoder 32-32-32-16-16) at resize 0.125 on a 96-px crop
+#   centred 6 steps ahead (every target goal lies inside it), selection on validation FDE (goals only, no
+#   trajectory decoding), 10 validation and 60 test windows, one sampling round at test time, 3 seeds.
 name: demo
 # One intra-op thread: on a busy 2-core machine OpenMP threads that wait on each other made every step
 # ~10x slower in our measurements; one thread per process is robust.
@@ -25,7 +24,8 @@ data:
   synthetic_seed: 0
   horizon: shortterm
   mode: crop
-  crop_size: 64
+  crop_size: 96
+  crop_ahead: 6
   source: {labels: [Pedestrian]}
   target: {labels: [Biker]}
   source_split: [0.7, 0.1, 0.2]
@@ -40,21 +40,12 @@ model:
     resize_factor: 0.125
     encoder_channels: [16, 16, 32, 32, 32]
     decoder_channels: [32, 32, 32, 16, 16]
+    predictor_bias_init: -9.129
 pretrain:
-  # transformers' default clipping, kept so that the tables measured with it stand (the authors do not clip)
-  max_grad_norm: 1.0
-  epochs: 6
-  max_train_windows: 400
-  # CPU-sized: the paper pretrains at 5e-5 for 100 epochs of x8-augmented data (~1e5 steps); in the 240
-  # steps here 5e-5 leaves the heatmaps at their initial plateau (loss ~1390 = 2 * 1000 * ln 2, every
-  # prediction the same), so pretraining uses 1e-3. The adaptation rates below are the paper's.
-  learning_rate: 1.0e-3
-  batch_size: 10
-  augment: false
+  checkpoint: model_zoo/ynet_synthetic_demo
 adapt:
-  # transformers' default clipping, kept so that the tables measured with it stand (the authors do not clip)
-  max_grad_norm: 1.0
-  epochs: 8
+  max_grad_norm: null             # the authors do not clip
+  epochs: 100
   early_stop: 30
   batch_size: 10
   lr_schedule: step
@@ -66,9 +57,10 @@ adapt:
     full: {learning_rate: 5.0e-5}
     encoder: {learning_rate: 5.0e-4}
     parallel: {learning_rate: 5.0e-5}
-    mosa: {learning_rate: 3.0e-3, r: 3}
+    mosa: {learning_rate: 3.0e-3, r: 1, selection_window: 9}
 evaluation:
   num_samples: 20
   num_rounds: 1
   val_rounds: 1
+  val_metric: fde
   plot_scenes: 4

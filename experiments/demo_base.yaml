@@ -6,8 +6,9 @@
 #   cp runs/demo_base/pretrained/model/* model_zoo/ynet_synthetic_demo/
 #
 # Same world, data split and model as experiments/demo.yaml (so the demo's source test windows were never seen);
-# every source training window instead of 400, x8 augmentation, Adam 1e-3 with x0.1 after 8 of 10 epochs, no
-# gradient clipping, predictor bias -log(64^2).
+# every source training window instead of 400, x8 augmentation, Adam 1e-3 with x0.1 after 3 of 4 epochs, no
+# gradient clipping, predictor bias -log(96^2); a 96-px crop (768 original px at resize 0.125) centred 6 steps
+# ahead, the geometry the demo adapts with (a base trained on one crop geometry forecasts worse on another).
 name: demo_base
 torch_threads: 1
 output_dir: runs/demo_base
@@ -17,7 +18,8 @@ data:
   synthetic_seed: 0
   horizon: shortterm
   mode: crop
-  crop_size: 64
+  crop_size: 96
+  crop_ahead: 6                          # centred 6 steps ahead: every demo target goal lies inside the crop
   source: {labels: [Pedestrian]}
   source_split: [0.7, 0.1, 0.2]
   split_seed: 1
@@ -28,12 +30,12 @@ model:
     resize_factor: 0.125
     encoder_channels: [16, 16, 32, 32, 32]
     decoder_channels: [32, 32, 32, 16, 16]
-    predictor_bias_init: -8.318          # -log(64 * 64)
+    predictor_bias_init: -9.129          # -log(96 * 96)
 pretrain:
-  epochs: 10
+  epochs: 4
   learning_rate: 1.0e-3
   lr_schedule: step
-  lr_milestones: [8]
+  lr_milestones: [3]
   lr_gamma: 0.1
   batch_size: 10
   augment: true

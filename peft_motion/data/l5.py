@@ -89,15 +89,43 @@ SemanticRenderer = Callable[[np.ndarray, tuple[int, int]], np.ndarray]
 """``renderer(raster_from_world (3, 3), (height, width)) -> (3, height, width)`` float32 in [0, 1]."""
 
 
+class CheckedArray:
+    """A zarr array whose read errors (a corrupt or truncated chunk file) say which array folder failed."""
+
+    def __init__(self, array: zarr.Array, folder: Path):
+        self.array, self.folder = array, folder
+
+    def _read(self, method, *args, **kwargs):
+        try:
+            return method(*args, **kwargs)
+        except (RuntimeError, ValueError, OSError, EOFError) as error:
+            raise ValueError(
+                f"{self.folder}: cannot read the chunk(s) of selection {args[0] if args else ''!r}: {error}. A chunk "
+                "file under this folder is corrupt or truncated; re-copy the dataset."
+            ) from error
+
+    def __getitem__(self, selection):
+        return self._read(self.array.__getitem__, selection)
+
+    def get_basic_selection(self, selection, **kwargs):
+        return self._read(self.array.get_basic_selection, selection, **kwargs)
+
+    def __len__(self) -> int:
+        return len(self.array)
+
+    def __getattr__(self, name):
+        return getattr(self.array, name)
+
+
 @dataclass(frozen=True)
 class L5Zarr:
     """An opened Level 5 zarr: ``scenes`` and ``frames`` in memory, ``agents`` and faces read lazily by slice."""
 
     path: Path
     scenes: np.ndarray
-    frames: zarr.Array
-    agents: zarr.Array
-    traffic_light_faces: zarr.Array
+    frames: CheckedArray
+    agents: CheckedArray
+    traffic_light_faces: CheckedArray
 
     def frame_intervals(self) -> np.ndarray:
         """(num_scenes, 2) ``[start, end)`` frame indices of each scene."""
@@ -132,7 +160,8 @@ def open_zarr(path: str | os.PathLike) -> L5Zarr:
         if absent:
             raise ValueError(f"{path}/{name}: missing field(s) {absent}; expected dtype {dtype.descr}")
         _check_chunks(path, name, group[name])
-    return L5Zarr(path, group["scenes"][:], group["frames"], group["agents"], group["traffic_light_faces"])
+    arrays = {name: CheckedArray(group[name], path / name) for name in _ARRAY_DTYPES}
+    return L5Zarr(path, arrays["scenes"][:], arrays["frames"], arrays["agents"], arrays["traffic_light_faces"])
 
 
 def _check_chunks(path: Path, name: str, array) -> None:

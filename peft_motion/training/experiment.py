@@ -246,7 +246,8 @@ class AdaptationResult:
     trainable: int
     total: int
     epochs: float
-    best_val_ade: float | None
+    selection_metric: str | None  # what model selection read (e.g. smoothed_min_fde_20)
+    best_validation: float | None  # its best value
     wall_s: float
     model_dir: str
 
@@ -312,7 +313,8 @@ def adapt(
         trainable=int(summary.trainable),
         total=int(summary.total),
         epochs=float(trainer.state.epoch or 0.0),
-        best_val_ade=trainer.state.best_metric,
+        selection_metric=trainer.args.metric_for_best_model,
+        best_validation=trainer.state.best_metric,
         wall_s=round(time.perf_counter() - start, 2),
         model_dir=str(model_dir),
     )

@@ -288,6 +288,13 @@ class UnsupportedTargetError(TypeError, ValueError):
     package ``TypeError``: both catch it)."""
 
 
+def _batch_size(args, kwargs) -> int | None:
+    """The batch of a model call: the largest leading size of its tensor inputs (a scene map of batch 1 may be shared
+    by the batch), or None without tensors."""
+    sizes = [value.shape[0] for value in (*args, *kwargs.values()) if isinstance(value, torch.Tensor) and value.ndim]
+    return max(sizes) if sizes else None
+
+
 def _adapter_names_pre_forward_hook(module, args, kwargs, adapter_names):
     return args, {**kwargs, "adapter_names": adapter_names}
 
@@ -399,6 +406,12 @@ class AdditiveTuner(BaseTuner):
         if adapter_names is None:
             yield
             return
+        batch = _batch_size(args, kwargs)
+        if batch is not None and isinstance(adapter_names, (list, tuple)) and len(adapter_names) != batch:
+            raise ValueError(
+                "Length of `adapter_names` should be the same as the number of inputs, but got "
+                f"{len(adapter_names)} and {batch} respectively (one adapter name, or '__base__', per sample)."
+            )
         with self.mixed_adapter_batch(adapter_names):
             yield
 

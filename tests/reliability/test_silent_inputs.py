@@ -63,3 +63,49 @@ def test_a_level5_zarr_with_a_deleted_chunk_is_refused(tmp_path):
     (copy / "agents" / "1").unlink()
     with pytest.raises(ValueError, match=r"agents: 1 of \d+ chunk files are missing .*agents/1"):
         open_zarr(copy)
+
+
+def test_a_level5_zarr_with_a_corrupt_chunk_names_the_array_folder(tmp_path):
+    import os
+    import shutil
+    from pathlib import Path
+
+    from peft_motion.data.l5 import open_zarr
+
+    real = Path(os.environ.get("PEFT_MOTION_DATA_ROOT", Path(__file__).resolve().parents[3] / "shared" / "data"))
+    source = real / "l5" / "single_scene.zarr"
+    if not source.is_dir():
+        pytest.skip(f"no Level 5 zarr at {source} (set PEFT_MOTION_DATA_ROOT)")
+    copy = tmp_path / "scene.zarr"
+    shutil.copytree(source, copy)
+    chunk = copy / "agents" / "1"
+    data = bytearray(chunk.read_bytes())
+    data[20:60] = b"\xff" * 40
+    chunk.write_bytes(bytes(data[: len(data) // 2]))  # garbled and truncated
+    zarr = open_zarr(copy)
+    assert len(zarr.agents[:100]) == 100  # the intact chunk still reads
+    with pytest.raises(ValueError, match=rf"{copy / 'agents'}: cannot read the chunk.*corrupt or truncated"):
+        zarr.agents[19990:20010]
+
+
+def test_a_batch_of_one_with_three_adapter_names_is_refused():
+    from peft import get_peft_model
+
+    from peft_motion import MoSAConfig, YNet, YNetConfig
+
+    torch.manual_seed(0)
+    base = YNet(
+        YNetConfig.from_preset("sdd_shortterm", encoder_channels=[4, 4, 8, 8, 8], decoder_channels=[8, 8, 8, 4, 4])
+    )
+    model = get_peft_model(base, MoSAConfig(r=1, groups=["encoder"]))
+    model.add_adapter("other", MoSAConfig(r=1, groups=["encoder"]))
+    model.eval()
+    scene = torch.rand(1, 6, 32, 32)
+    maps = base.distance_maps(torch.rand(1, 8, 2) * 31, scene)
+    with pytest.raises(ValueError, match=r"Length of `adapter_names` should be the same as the number of inputs.*3 and 1"):
+        model(scene=scene, observed_maps=maps, adapter_names=["default", "other", "__base__"])
+    out = model(scene=scene, observed_maps=maps, adapter_names=["other"])
+    assert out.goal_logits.shape[0] == 1
+    three = maps.expand(3, -1, -1, -1)
+    shared_scene = model(scene=scene, observed_maps=three, adapter_names=["default", "other", "__base__"])
+    assert shared_scene.goal_logits.shape[0] == 3  # a scene map shared by the batch still works
