@@ -76,3 +76,19 @@ def test_bench_precision_reports_fp32_and_bf16_with_the_matmul_peak():
         ("ynet_mod", "mosa"),
     ]
     assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-1].endswith("%") for row in rows)
+
+
+def test_bench_protocol_splits_an_adaptation_run_into_phases_for_each_validation_metric(tiny_experiment, monkeypatch):
+    from peft_motion.cli import main
+
+    monkeypatch.setenv("PEFT_MOTION_CACHE", str(tiny_experiment.parent / "cache"))
+    assert main(["pretrain", str(tiny_experiment)]) == 0
+    out = run_bench("bench_protocol.py", str(tiny_experiment), "--n-target", "4", "--threads", "1")
+    rows = [row.split() for row in out.splitlines() if row.startswith(("ade ", "fde "))]
+    assert [row[0] for row in rows] == ["ade", "fde"]
+    for row in rows:
+        seconds = [float(value) for value in row[2:-2:2]]  # each phase: seconds, then its share
+        assert len(seconds) == 6 and all(s >= 0 for s in seconds) and seconds[0] > 0
+        assert sum(seconds) == pytest.approx(float(row[-2]), abs=0.1 * len(seconds))
+        assert row[-1] in ("training", "validation", "test", "data", "I/O", "other")
+    assert out.count("selected on min_ade_5") == 1 and out.count("selected on min_fde_5") == 1

@@ -109,64 +109,64 @@ assert prediction.trajectories.shape == (B, 20, 12, 2) and prediction.goals.shap
 
 
 DATA_TOUR = [
-    ("md", "# The data: real formats in, batches out\n\nA synthetic style-shift world written in the Stanford Drone "
+    ("md", ("# The data: real formats in, batches out\n\nA synthetic style-shift world written in the Stanford Drone "
      "Dataset format, read back by the same reader as the real videos; scene maps, crops and the batch the models "
      "consume; the real SDD videos and the Level 5 scene when `PEFT_MOTION_DATA_ROOT` (default `../shared/data`) "
-     "holds them."),
-    ("code", "import os, tempfile\nfrom pathlib import Path\n\nimport numpy as np\nimport torch\n\n"
+     "holds them.")),
+    ("code", ("import os, tempfile\nfrom pathlib import Path\n\nimport numpy as np\nimport torch\n\n"
      "from peft_motion.data import SceneMaps, TrajectoryCollator, TrajectoryDataset, sdd, synthetic\n\n"
      "world = Path(tempfile.mkdtemp()) / \"world\"\npaths = synthetic.write_world(world, seed=0)\n"
-     "sorted(p.name for p in paths[\"sdd\"].iterdir())"),
+     "sorted(p.name for p in paths[\"sdd\"].iterdir())")),
     ("md", "Short-term windows (every 12th frame of the 30 fps video, 8 observed + 12 future positions), per scene and label."),
-    ("code", "windows = sdd.load_windows(paths[\"sdd\"], cache_dir=None)\nprint(len(windows), \"windows\")\n"
+    ("code", ("windows = sdd.load_windows(paths[\"sdd\"], cache_dir=None)\nprint(len(windows), \"windows\")\n"
      "for (scene, label), n in sorted(windows.counts().items()):\n    print(f\"{scene:>16} {label:<11} {n}\")\n"
-     "assert windows.xy.shape[1:] == (20, 2) and {\"Pedestrian\", \"Biker\"} <= set(windows.label)"),
-    ("code", "speeds = {label: windows.avg_speed[windows.label == label].mean() for label in (\"Pedestrian\", \"Biker\")}\n"
+     "assert windows.xy.shape[1:] == (20, 2) and {\"Pedestrian\", \"Biker\"} <= set(windows.label)")),
+    ("code", ("speeds = {label: windows.avg_speed[windows.label == label].mean() for label in (\"Pedestrian\", \"Biker\")}\n"
      "print({k: round(float(v), 2) for k, v in speeds.items()}, \"px/frame: the style shift the adapters must learn\")\n"
-     "assert speeds[\"Biker\"] > 1.5 * speeds[\"Pedestrian\"]"),
-    ("md", "## Samples and batches\n\nScene maps come from the label masks (one-hot over 6 classes) at resize 0.25; "
-     "crop mode cuts a 128×128 window around the last observed position."),
-    ("code", "bikers = np.flatnonzero(windows.label == \"Biker\")[:8]\n"
+     "assert speeds[\"Biker\"] > 1.5 * speeds[\"Pedestrian\"]")),
+    ("md", ("## Samples and batches\n\nScene maps come from the label masks (one-hot over 6 classes) at resize 0.25; "
+     "crop mode cuts a 128×128 window around the last observed position.")),
+    ("code", ("bikers = np.flatnonzero(windows.label == \"Biker\")[:8]\n"
      "scene_maps = SceneMaps.sdd(paths[\"sdd\"], windows.scene_id[bikers], resize_factor=0.25)\n"
      "dataset = TrajectoryDataset(windows, scene_maps, indices=bikers, crop_size=128)\n"
      "batch = TrajectoryCollator(template_size=256)([dataset[i] for i in range(4)])\n"
      "assert set(batch) == {\"scene\", \"observed_maps\", \"observed\", \"future\", \"pixel_scale\", \"sample_id\"}\n"
-     "{key: tuple(value.shape) for key, value in batch.items()}"),
-    ("code", "%matplotlib inline\nimport matplotlib.pyplot as plt\n\n"
+     "{key: tuple(value.shape) for key, value in batch.items()}")),
+    ("code", ("%matplotlib inline\nimport matplotlib.pyplot as plt\n\n"
      "fig, axes = plt.subplots(1, 2, figsize=(8, 4))\naxes[0].imshow(batch[\"scene\"][0].argmax(0), cmap=\"tab10\")\n"
      "axes[0].plot(*batch[\"observed\"][0].T, \"w.-\", label=\"observed\")\naxes[0].plot(*batch[\"future\"][0].T, \"r.-\", label=\"future\")\n"
      "axes[0].legend(); axes[0].set_title(\"semantic crop\")\naxes[1].imshow(batch[\"observed_maps\"][0, -1]); axes[1].set_title(\"last observed distance map\")\n"
-     "fig.tight_layout()\nplt.show()\nassert batch[\"scene\"].shape == (4, 6, 128, 128) and batch[\"observed_maps\"].shape == (4, 8, 128, 128)"),
+     "fig.tight_layout()\nplt.show()\nassert batch[\"scene\"].shape == (4, 6, 128, 128) and batch[\"observed_maps\"].shape == (4, 8, 128, 128)")),
     ("md", "## Real data\n\nThe same reader on the real SDD videos, and a Level 5 raster (skipped when the data is absent)."),
-    ("code", "data_root = Path(os.environ.get(\"PEFT_MOTION_DATA_ROOT\", \"../../shared/data\"))\n"
+    ("code", ("data_root = Path(os.environ.get(\"PEFT_MOTION_DATA_ROOT\", \"../../shared/data\"))\n"
      "if (data_root / \"sdd\").is_dir():\n    real = sdd.load_windows(data_root / \"sdd\", scenes=[\"deathCircle\"], cache_dir=None)\n"
      "    print(len(real), \"real deathCircle windows:\", dict(zip(*np.unique(real.label, return_counts=True))))\n"
      "    assert len(real) > 0 and set(real.scene_id) == {\"deathCircle_2\"}\n"
-     "else:\n    print(f\"no SDD data under {data_root} (set PEFT_MOTION_DATA_ROOT)\")"),
-    ("code", "zarr_path = data_root / \"l5\" / \"single_scene.zarr\"\nif zarr_path.is_dir():\n"
+     "else:\n    print(f\"no SDD data under {data_root} (set PEFT_MOTION_DATA_ROOT)\")")),
+    ("code", ("zarr_path = data_root / \"l5\" / \"single_scene.zarr\"\nif zarr_path.is_dir():\n"
      "    import warnings\n    from peft_motion.data.l5 import L5RasterDataset\n\n    with warnings.catch_warnings():\n"
      "        warnings.simplefilter(\"ignore\")  # no semantic map here: zeros, with a warning\n"
      "        item = L5RasterDataset(zarr_path, history_num_frames=0)[50]\n"
      "    print({k: tuple(v.shape) for k, v in item.items() if hasattr(v, \"shape\")})\n"
      "    assert item[\"image\"].shape[-2:] == (224, 224) and item[\"image\"].sum() > 0\n"
      "    plt.figure(figsize=(3, 3)); plt.imshow(item[\"image\"][3:].sum(0)); plt.title(\"agents + ego boxes\"); plt.show()\n"
-     "else:\n    print(f\"no Level 5 scene under {data_root}\")"),
+     "else:\n    print(f\"no Level 5 scene under {data_root}\")")),
 ]
 
 
 FEW_SHOT = [
-    ("md", "# The few-shot protocol\n\nPretrain Y-Net on one motion style, then adapt it to another from a handful of "
+    ("md", ("# The few-shot protocol\n\nPretrain Y-Net on one motion style, then adapt it to another from a handful of "
      "samples with each method — the paper's experiment, here on a small synthetic world and a narrow network so it "
      "runs in a minute on a CPU. `peft-motion benchmark experiments/sdd_ped_to_biker.yaml` runs the same protocol "
-     "on the real Stanford Drone Dataset."),
-    ("code", "import tempfile\nfrom pathlib import Path\n\nimport torch\n\nfrom peft_motion.data.synthetic import WorldConfig, write_world\n"
+     "on the real Stanford Drone Dataset.")),
+    ("code", ("import tempfile\nfrom pathlib import Path\n\nimport torch\n\nfrom peft_motion.data.synthetic import WorldConfig, write_world\n"
      "from peft_motion.training import load_experiment_config, run_benchmark\n\ntorch.set_num_threads(1)\n"
-     "work = Path(tempfile.mkdtemp())\nwrite_world(work / \"world\", seed=0, config=WorldConfig(sdd_scenes={\"plaza\": 1}, sdd_duration=400.0, ind_recordings=()))"),
-    ("md", "An experiment is one YAML file: the data (source and target styles), the model, pretraining, the methods "
+     "work = Path(tempfile.mkdtemp())\nwrite_world(work / \"world\", seed=0, config=WorldConfig(sdd_scenes={\"plaza\": 1}, sdd_duration=400.0, ind_recordings=()))")),
+    ("md", ("An experiment is one YAML file: the data (source and target styles), the model, pretraining, the methods "
      "with the paper's learning rates, N_target and seeds. `predictor_bias_init: -8.0` (about -log(64·64)) starts "
      "the heatmaps near the mean of their sum-normalised targets: with the authors' initialisation a model trained "
-     "from scratch sits for thousands of steps on a plateau where every prediction is the same."),
-    ("code", "config_text = f\"\"\"\nname: tutorial\noutput_dir: {work / 'run'}\nshow_progress: false\ntorch_threads: 1\n"
+     "from scratch sits for thousands of steps on a plateau where every prediction is the same.")),
+    ("code", ("config_text = f\"\"\"\nname: tutorial\noutput_dir: {work / 'run'}\nshow_progress: false\ntorch_threads: 1\n"
      "data:\n  dataset: synthetic\n  root: {work / 'world'}\n  mode: crop\n  crop_size: 64\n"
      "  source: {{labels: [Pedestrian]}}\n  target: {{labels: [Biker]}}\n  target_val: 6\n  target_test: 12\n"
      "model:\n  type: ynet\n  preset: sdd_shortterm\n  overrides:\n    resize_factor: 0.125\n"
@@ -175,24 +175,77 @@ FEW_SHOT = [
      "adapt:\n  epochs: 3\n  batch_size: 10\n  n_target: [10]\n  seeds: [1, 2]\n  methods:\n"
      "    full: {{learning_rate: 5.0e-5}}\n    mosa: {{learning_rate: 3.0e-3, r: 3}}\n"
      "evaluation:\n  num_samples: 20\n  num_rounds: 1\n  plot_scenes: 2\n\"\"\"\n"
-     "(work / \"tutorial.yaml\").write_text(config_text)\nconfig = load_experiment_config(work / \"tutorial.yaml\")"),
-    ("code", "result = run_benchmark(config)\nprint(result.markdown)\n"
-     "assert \"| mosa |\" in result.markdown and \"| full |\" in result.markdown and \"generalization\" in result.markdown"),
+     "(work / \"tutorial.yaml\").write_text(config_text)\nconfig = load_experiment_config(work / \"tutorial.yaml\")")),
+    ("code", ("result = run_benchmark(config)\nprint(result.markdown)\n"
+     "assert \"| mosa |\" in result.markdown and \"| full |\" in result.markdown and \"generalization\" in result.markdown")),
     ("md", "Each run is one line of `results.jsonl`; running the benchmark again skips the runs already there."),
-    ("code", "lines = result.results.read_text().splitlines()\nprint(len(lines), \"runs logged\")\n"
-     "again = run_benchmark(config)\nassert len(again.results.read_text().splitlines()) == len(lines)"),
-    ("md", "Predictions of the pretrained model (left) and of the MoSA-adapted one (right) on target test windows."),
-    ("code", "from IPython.display import Image\n\nfrom peft_motion.training import plot_adaptation\n"
-     "from peft_motion.training.data import build_experiment_data\nfrom peft_motion.training.experiment import model_config\n\n"
-     "data = build_experiment_data(config, model_config(config))\n"
-     "adapted = config.output_dir / \"runs\" / \"mosa\" / \"n10\" / \"seed1\" / \"model\"\n"
-     "plot = plot_adaptation(config, data, adapted, work / \"mosa.png\", label=\"mosa, N=10\")\n"
-     "assert plot.stat().st_size > 10_000\nImage(str(plot))"),
+    ("code", ("lines = result.results.read_text().splitlines()\nprint(len(lines), \"runs logged\")\n"
+     "again = run_benchmark(config)\nassert len(again.results.read_text().splitlines()) == len(lines)")),
+    ("md", ("Every benchmark writes its plots: for each method, the pretrained (left) and adapted (right) predictions on "
+     "target test windows, and the paper's goal-heatmap difference (red: where adaptation made the goal more likely, "
+     "blue: less).")),
+    ("code", ("from IPython.display import Image, display\n\n"
+     "print([p.name for p in result.plots])\n"
+     "assert [p.name for p in result.plots] == [\"full_n10.png\", \"full_n10_goal_change.png\", \"mosa_n10.png\", \"mosa_n10_goal_change.png\"]\n"
+     "assert all(p.stat().st_size > 10_000 for p in result.plots)\n"
+     "display(Image(str(result.plots[2])), Image(str(result.plots[3])))")),
+]
+
+
+REAL_CYCLISTS = [
+    ("md", ("# Adapting the zoo's pedestrian base to real cyclists\n\n"
+     "`model_zoo/ynet_sdd_trajnet` is a Y-Net trained here on the pedestrians of the SDD TrajNet split. This tutorial "
+     "adapts it with MoSA to the cyclists of the real SDD videos in `../shared/data` — a scaled-down run of "
+     "`experiments/sdd_ped_to_biker_real.yaml` (one seed, N = 10, a few epochs and test windows), so it takes a couple of "
+     "minutes on a CPU. Without the data every cell says so and does nothing.")),
+    ("code", ("import os\nimport tempfile\nfrom pathlib import Path\n\nimport torch\nimport yaml\n\n"
+     "import peft_motion\nfrom peft_motion.training import load_experiment_config, run_benchmark\n\n"
+     "torch.set_num_threads(2)\nrepo = Path.cwd().parent\n"
+     "sdd_root = Path(os.environ.get(\"PEFT_MOTION_DATA_ROOT\", repo.parent / \"shared\" / \"data\")) / \"sdd\"\n"
+     "have_data = (sdd_root / \"annotations\").is_dir()\n"
+     "print(\"real SDD videos:\", sdd_root if have_data else f\"not found at {sdd_root}: skipping (set PEFT_MOTION_DATA_ROOT)\")\n"
+     "base = peft_motion.zoo.load(\"ynet_sdd_trajnet\")\n"
+     "assert sum(p.numel() for p in base.parameters()) == 1_641_381")),
+    ("md", ("The experiment is the shipped real config with a smaller budget. Its geometry: the base's resize 0.25 and a "
+     "192-px crop centred 6 steps ahead (the base was trained on 128-px crops; cyclists need the larger one for their "
+     "goals to lie inside the input).")),
+    ("code", ("work = Path(tempfile.mkdtemp())\n"
+     "settings = yaml.safe_load((repo / \"experiments\" / \"sdd_ped_to_biker_real.yaml\").read_text())\n"
+     "settings.update(output_dir=str(work / \"run\"), show_progress=False, workers=1, torch_threads=2)\n"
+     "settings[\"data\"][\"root\"] = str(sdd_root)\n"
+     "settings[\"data\"][\"source\"][\"scenes\"] = [\"quad_3\"]  # the base's own-domain row on one unseen video\n"
+     "settings[\"pretrain\"][\"checkpoint\"] = str(repo / \"model_zoo\" / \"ynet_sdd_trajnet\")\n"
+     "settings[\"adapt\"].update(epochs=3, n_target=[10], seeds=[1])\n"
+     "settings[\"adapt\"][\"methods\"] = {\"mosa\": settings[\"adapt\"][\"methods\"][\"mosa\"]}\n"
+     "settings[\"evaluation\"].update(num_rounds=1, max_test_windows=10, plot_scenes=3)\n"
+     "(work / \"real.yaml\").write_text(yaml.safe_dump(settings))\n"
+     "config = load_experiment_config(work / \"real.yaml\") if have_data else None\n"
+     "print(config.method(\"mosa\") if config else \"no data: nothing to configure\")")),
+    ("md", ("The benchmark: the base on its own domain, its generalization error on the cyclists, MoSA adapted from 10 "
+     "cyclists, and constant velocity on the same test windows.")),
+    ("code", ("if have_data:\n    result = run_benchmark(config)\n    print(result.markdown)\n"
+     "    rows = {line.split(\" | \")[0].strip(\"| \"): line for line in result.markdown.splitlines()[:12] if line.startswith(\"| \")}\n"
+     "    assert {\"constant velocity (1 guess)\", \"base on its own domain (source test)\", \"mosa\"} <= set(rows)\n"
+     "    fde = lambda name: float(rows[name].split(\" | \")[2].split(\" \")[0])\n"
+     "    assert fde(\"generalization error (no adaptation)\") < fde(\"constant velocity (1 guess)\")\n"
+     "else:\n    print(\"skipped: no SDD data\")")),
+    ("md", ("The goal-heatmap difference of the adapted model: red where MoSA made the goal more likely than the "
+     "pedestrian base did, blue where less, with the observed track (black), the truth (green) and the 20 adapted "
+     "predictions (gold).")),
+    ("code", ("from IPython.display import Image, display\n\n"
+     "if have_data:\n    change = next(p for p in result.plots if p.name.endswith(\"_goal_change.png\"))\n"
+     "    assert change.stat().st_size > 10_000\n    display(Image(str(change)))\n"
+     "else:\n    print(\"skipped: no SDD data\")")),
 ]
 
 
 def main() -> None:
-    notebooks = {"01_quickstart_mosa.ipynb": QUICKSTART, "02_data_tour.ipynb": DATA_TOUR, "03_few_shot_protocol.ipynb": FEW_SHOT}
+    notebooks = {
+        "01_quickstart_mosa.ipynb": QUICKSTART,
+        "02_data_tour.ipynb": DATA_TOUR,
+        "03_few_shot_protocol.ipynb": FEW_SHOT,
+        "04_real_cyclists_from_the_zoo.ipynb": REAL_CYCLISTS,
+    }
     for name, cells in notebooks.items():
         nbformat.write(_notebook(cells), HERE / name)
         print("wrote", HERE / name)

@@ -69,10 +69,15 @@ def add_training_commands(subparsers) -> None:
     visualize.add_argument(
         "--split", choices=("target_test", "target_val", "source_test", "source_val"), default="target_test"
     )
-    visualize.add_argument("--windows", type=int, default=None, help="how many windows (default: evaluation.plot_scenes)")
+    visualize.add_argument(
+        "--windows", type=int, default=None, help="how many windows (default: evaluation.plot_scenes)"
+    )
     visualize.add_argument("--seed", type=int, default=1, help="seed of the goal sampling")
     visualize.add_argument(
-        "--out", type=Path, default=None, help="PNG (default: <output_dir>/plots/<checkpoint path>.png, and _goal_change)"
+        "--out",
+        type=Path,
+        default=None,
+        help="PNG (default: <output_dir>/plots/<checkpoint path>.png, and _goal_change)",
     )
     visualize.set_defaults(handler=_visualize)
 

@@ -133,10 +133,12 @@ class TrainConfig:
 
 @dataclass
 class PretrainConfig(TrainConfig):
-    """Pretraining on the source domain; ``checkpoint`` skips it and loads that model instead."""
+    """Pretraining on the source domain; ``checkpoint`` skips it and loads that model instead; ``init_from`` trains
+    starting from that model's weights (e.g. the zoo's TrajNet base continued on another crop size)."""
 
     augment: bool = False
     checkpoint: str | None = None
+    init_from: str | None = None
     max_train_windows: int | None = None
 
 
@@ -424,10 +426,12 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         raise _fail(path, "data.n_target_rule", f"expected 'first' or 'random', got {config.data.n_target_rule!r}")
     if not config.adapt.n_target or min(config.adapt.n_target) < 1:
         raise _fail(path, "adapt.n_target", f"expected positive sample counts, got {config.adapt.n_target}")
-    if config.pretrain.checkpoint is not None:
-        checkpoint = Path(config.pretrain.checkpoint)
-        if not (checkpoint / "config.json").is_file():
-            raise _fail(path, "pretrain.checkpoint", f"{checkpoint} is not a saved model folder (no config.json)")
+    for name in ("checkpoint", "init_from"):
+        folder = getattr(config.pretrain, name)
+        if folder is not None and not (Path(folder) / "config.json").is_file():
+            raise _fail(path, f"pretrain.{name}", f"{folder} is not a saved model folder (no config.json)")
+    if config.pretrain.checkpoint is not None and config.pretrain.init_from is not None:
+        raise _fail(path, "pretrain.init_from", "set checkpoint (no pretraining) or init_from (pretrain from it), not both")
     return config
 
 

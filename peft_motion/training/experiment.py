@@ -210,8 +210,14 @@ def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, res
     if (final / "config.json").is_file() and (final / "model.safetensors").is_file():
         return final
     settings = config.pretrain
+    if settings.init_from:
+        check_checkpoint_fits(settings.init_from, model_config(config))
+        set_seed(config.data.split_seed)
+        model = _model_class(config).from_pretrained(settings.init_from)
+    else:
+        model = new_model(config, seed=config.data.split_seed)
     trainer = train(
-        new_model(config, seed=config.data.split_seed),
+        model,
         data.source_train,
         data.source_val,
         data.collator,
@@ -266,7 +272,8 @@ def adapt(
     resume: bool = True,
 ) -> AdaptationResult:
     """Adapt the pretrained model to ``n_target`` target windows with ``method``, select on target
-    validation ADE, evaluate on the target test set, save the model, and remove the Trainer checkpoints.
+    validation (evaluation.val_metric), evaluate on the target test set, save the model, and remove the Trainer
+    checkpoints.
 
     ``run_dir`` is keyed by the run's settings: an interrupted run of the same settings resumes, one of other
     settings (or any, with ``resume=False``) is moved aside first."""

@@ -313,7 +313,9 @@ def plot_adaptation(
         for i, sample in enumerate(samples)
     ]
     title = f"{label}: adapted − pretrained goal probability"
-    paths.append(save_figure(plot_goal_change(changes, title=title), out_path.with_name(f"{out_path.stem}_goal_change.png")))
+    paths.append(
+        save_figure(plot_goal_change(changes, title=title), out_path.with_name(f"{out_path.stem}_goal_change.png"))
+    )
     return paths
 
 

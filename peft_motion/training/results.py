@@ -149,7 +149,9 @@ def write_tables(
     for metric in metrics:
         summary = summarize(records, metric)
         sections.append(_markdown_table(summary, metric, methods, n_targets, unit, references))
-        rows += [[label, 0, 0, metric, values[metric], 0.0, 1] for label, values in references.items() if metric in values]
+        rows += [
+            [label, 0, 0, metric, values[metric], 0.0, 1] for label, values in references.items() if metric in values
+        ]
         for (method, n_target), stats in sorted(summary.items()):
             rows.append([method, n_target, stats["trainable"], metric, stats["mean"], stats["std"], stats["runs"]])
     markdown = "\n\n".join(sections) + "\n"

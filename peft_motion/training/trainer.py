@@ -365,7 +365,10 @@ class MotionTrainer(Trainer):
             goals = torch.as_tensor(np.asarray(eval_prediction.predictions[0]))
             goals = goals[:, None] if goals.ndim == 3 else goals
             name = f"min_fde_{self.num_samples}"
-            fde = sum(float(min_fde_k(goals[:, r], future[:, -1], pixel_scale).double().mean()) for r in range(goals.shape[1]))
+            fde = sum(
+                float(min_fde_k(goals[:, r], future[:, -1], pixel_scale).double().mean())
+                for r in range(goals.shape[1])
+            )
             return {name: fde / goals.shape[1]}
         trajectories, goals = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.predictions)
         if trajectories.ndim == 4:  # one round

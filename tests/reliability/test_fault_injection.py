@@ -53,7 +53,9 @@ def _benchmark(config: Path, out: Path, env: dict, kill_when=None, rng=None) -> 
     """Run the benchmark in a new process group; with ``kill_when``, SIGKILL it once that point is reached (after a
     random pause of up to 0.3 s). Returns 'killed' or 'finished'."""
     command = [sys.executable, "-m", "peft_motion.cli", "benchmark", str(config), "--output-dir", str(out)]
-    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    process = subprocess.Popen(
+        command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
     deadline = time.time() + 600
     while process.poll() is None and time.time() < deadline:
         if kill_when is not None and kill_when(out):
@@ -88,4 +90,6 @@ def test_benchmark_killed_at_six_points_and_rerun_gives_the_uninterrupted_table(
     assert (faulty / "table.md").read_text() == (reference / "table.md").read_text()
     rows = (faulty / "results.jsonl").read_text().splitlines()
     assert len(rows) == len(set(rows)) == len((reference / "results.jsonl").read_text().splitlines())
-    assert sorted(p.name for p in (faulty / "plots").iterdir()) == sorted(p.name for p in (reference / "plots").iterdir())
+    assert sorted(p.name for p in (faulty / "plots").iterdir()) == sorted(
+        p.name for p in (reference / "plots").iterdir()
+    )

@@ -102,7 +102,9 @@ def test_a_batch_of_one_with_three_adapter_names_is_refused():
     model.eval()
     scene = torch.rand(1, 6, 32, 32)
     maps = base.distance_maps(torch.rand(1, 8, 2) * 31, scene)
-    with pytest.raises(ValueError, match=r"Length of `adapter_names` should be the same as the number of inputs.*3 and 1"):
+    with pytest.raises(
+        ValueError, match=r"Length of `adapter_names` should be the same as the number of inputs.*3 and 1"
+    ):
         model(scene=scene, observed_maps=maps, adapter_names=["default", "other", "__base__"])
     out = model(scene=scene, observed_maps=maps, adapter_names=["other"])
     assert out.goal_logits.shape[0] == 1

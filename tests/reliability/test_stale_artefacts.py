@@ -85,14 +85,14 @@ def test_benchmark_rows_are_keyed_and_no_resume_is_fresh(tiny_experiment, capsys
     log = ResultsLog(config.output_dir / "results.jsonl")
     assert main(["benchmark", str(tiny_experiment)]) == 0
     first = log.load()
-    assert len(first) == 3 and all(len(r["settings"]) == 16 for r in first.values())
+    assert len(first) == 4 and all(len(r["settings"]) == 16 for r in first.values())  # own domain, gen., 2 methods
     changed = _variant(tiny_experiment, "adapt_lr", "full: {learning_rate: 5.0e-5}", "full: {learning_rate: 1.0e-4}")
     with pytest.warns(UserWarning):
         assert main(["benchmark", str(changed)]) == 0
-    assert "Runs: 1 ran, 2 already done" in capsys.readouterr().out  # only the changed method's run
+    assert "Runs: 1 ran, 3 already done" in capsys.readouterr().out  # only the changed method's run
     with pytest.warns(UserWarning, match="fresh run was asked for"):
         assert main(["benchmark", str(tiny_experiment), "--no-resume"]) == 0
-    assert "Runs: 3 ran, 0 already done" in capsys.readouterr().out
+    assert "Runs: 4 ran, 0 already done" in capsys.readouterr().out
     lines = log.path.read_text().splitlines()
-    assert len(lines) == 3  # a fresh log: no second row per run id
+    assert len(lines) == 4  # a fresh log: no second row per run id
     assert (log.path.parent / "results.jsonl.stale-1").is_file()

@@ -58,8 +58,9 @@ def test_benchmark_writes_table_and_resumes_without_losing_or_duplicating_runs(t
     printed = capsys.readouterr().out
     log = ResultsLog(config.output_dir / "results.jsonl")
     first = log.load()
-    assert sorted(first) == ["full/n4/seed1", "generalization/n0/seed1", "mosa/n4/seed1"]
-    assert "generalization error" in printed and "| mosa |" in printed and "Runs: 3 ran, 0 already done" in printed
+    assert sorted(first) == ["base_own_domain/n0/seed1", "full/n4/seed1", "generalization/n0/seed1", "mosa/n4/seed1"]
+    assert "generalization error" in printed and "| mosa |" in printed and "Runs: 4 ran, 0 already done" in printed
+    assert "constant velocity (1 guess)" in printed and "base on its own domain" in printed
     table = (config.output_dir / "table.md").read_text()
     assert table.count("± 0.00") >= 3  # one seed: std 0
     # Interrupt: drop the last finished run and leave a torn line behind, as a crash mid-write would.
@@ -67,12 +68,12 @@ def test_benchmark_writes_table_and_resumes_without_losing_or_duplicating_runs(t
     log.path.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][:25])
     with pytest.warns(UserWarning, match="skipping"):
         assert main(["benchmark", str(tiny_experiment)]) == 0
-    assert "Runs: 1 ran, 2 already done" in capsys.readouterr().out
+    assert "Runs: 1 ran, 3 already done" in capsys.readouterr().out
     with pytest.warns(UserWarning):
         second = log.load()
     assert sorted(second) == sorted(first)
     kept = [json.loads(line) for line in log.path.read_text().splitlines() if line.endswith("}")]
-    assert len(kept) == 3 and len({(r["method"], r["n_target"], r["seed"]) for r in kept}) == 3
+    assert len(kept) == 4 and len({(r["method"], r["n_target"], r["seed"]) for r in kept}) == 4
     assert second[f"{GENERALIZATION}/n0/seed1"] == first[f"{GENERALIZATION}/n0/seed1"]
 
 
@@ -124,3 +125,25 @@ def test_cli_adapter_card_is_portable_and_carries_metrics(tiny_experiment, capsy
     assert "- trajectory-forecasting" in front and "base_model" not in front  # a local base: no path recorded
     assert str(tiny_experiment.parent) not in card and "/tmp" not in card and "More Information Needed" not in card
     assert "import peft_motion" in card and "import_allowlist" in card and "| min_ade_5 |" in card
+
+
+def test_pretraining_can_start_from_a_saved_model(tiny_experiment, tmp_path):
+    import torch
+
+    from peft_motion import YNet
+    from peft_motion.training.config import ConfigError
+
+    out = tiny_experiment.parent / "out"
+    assert main(["pretrain", str(tiny_experiment)]) == 0
+    start = out / "pretrained" / "model"
+    text = tiny_experiment.read_text().replace("learning_rate: 1.0e-3\n  max_train_windows", "learning_rate: 1.0e-12\n  max_train_windows")
+    continued = tiny_experiment.with_name("continued.yaml")
+    continued.write_text(text.replace("pretrain:\n", f"pretrain:\n  init_from: {start}\n", 1))
+    assert main(["pretrain", str(continued), "--output-dir", str(tmp_path / "continued")]) == 0
+    before, after = YNet.from_pretrained(start), YNet.from_pretrained(tmp_path / "continued" / "pretrained" / "model")
+    for (name, a), b in zip(before.state_dict().items(), after.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6, msg=name)  # a rate of 1e-12 leaves the start weights
+    both = tiny_experiment.with_name("both.yaml")
+    both.write_text(text.replace("pretrain:\n", f"pretrain:\n  init_from: {start}\n  checkpoint: {start}\n", 1))
+    with pytest.raises(ConfigError, match="pretrain.init_from.*not both"):
+        load_experiment_config(both)

@@ -75,7 +75,13 @@ def test_ind_benchmark_on_synthetic_recordings_writes_the_table(ind_world, tmp_p
     assert main(["benchmark", str(path)]) == 0
     printed = capsys.readouterr().out
     records = ResultsLog(tmp_path / "out" / "results.jsonl").load()
-    assert sorted(records) == ["full/n4/seed1", "generalization/n0/seed1", "mosa_A+F/n4/seed1", "mosa_S/n4/seed1"]
+    assert sorted(records) == [
+        "base_own_domain/n0/seed1",
+        "full/n4/seed1",
+        "generalization/n0/seed1",
+        "mosa_A+F/n4/seed1",
+        "mosa_S/n4/seed1",
+    ]
     for record in records.values():
         assert np.isfinite(record["metrics"]["min_ade_5"]) and record["metrics"]["min_ade_5"] > 0
     # S (scene encoder) and A+F (motion + fusion encoders) adapt disjoint, differently sized parts
@@ -224,6 +230,6 @@ def test_shipped_scenes234_to_1_config_runs_on_a_four_scene_world(tmp_path_facto
     assert set(data.windows.scene_id[data.target_pool]) == {"scene1"}
     result = run_benchmark(config, data)
     records = ResultsLog(result.results).load()
-    assert sorted(records) == [f"{m}/n{n}/seed1" for m, n in
-                               (("encoder", 4), ("full", 4), ("generalization", 0), ("mosa", 4), ("parallel", 4))]  # fmt: skip
+    assert sorted(records) == [f"{m}/n{n}/seed1" for m, n in (("base_own_domain", 0), ("encoder", 4), ("full", 4),
+                               ("generalization", 0), ("mosa", 4), ("parallel", 4))]  # fmt: skip
     assert "| parallel |" in result.markdown and "generalization error" in result.markdown

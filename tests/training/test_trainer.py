@@ -178,7 +178,10 @@ def test_smoothed_selection_resumed_mid_run_selects_as_an_uninterrupted_run(tiny
     assert len(resumed_selection.history) == 3
     assert resumed_selection.history == pytest.approx(reference_selection.history)
     assert resumed.state.best_metric == pytest.approx(reference.state.best_metric)
-    assert resumed.state.best_model_checkpoint.rsplit("-", 1)[1] == reference.state.best_model_checkpoint.rsplit("-", 1)[1]
+    assert (
+        resumed.state.best_model_checkpoint.rsplit("-", 1)[1]
+        == reference.state.best_model_checkpoint.rsplit("-", 1)[1]
+    )
 
 
 def test_peft_wrapped_mosa_model_trains_only_adapters_and_evaluates(tiny_setup, tmp_path):
