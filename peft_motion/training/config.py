@@ -431,7 +431,9 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         if folder is not None and not (Path(folder) / "config.json").is_file():
             raise _fail(path, f"pretrain.{name}", f"{folder} is not a saved model folder (no config.json)")
     if config.pretrain.checkpoint is not None and config.pretrain.init_from is not None:
-        raise _fail(path, "pretrain.init_from", "set checkpoint (no pretraining) or init_from (pretrain from it), not both")
+        raise _fail(
+            path, "pretrain.init_from", "set checkpoint (no pretraining) or init_from (pretrain from it), not both"
+        )
     return config
 
 

@@ -46,45 +46,40 @@ def test_predict_refuses_zero_goals():
     assert model.predict(scene, maps, num_goals=3).goals.shape == (1, 3, 2)
 
 
-def test_a_level5_zarr_with_a_deleted_chunk_is_refused(tmp_path):
+@pytest.fixture
+def l5_copy(tmp_path):
+    """A writable copy of the shared real Level 5 zarr (skips without it)."""
     import os
     import shutil
     from pathlib import Path
-
-    from peft_motion.data.l5 import open_zarr
 
     real = Path(os.environ.get("PEFT_MOTION_DATA_ROOT", Path(__file__).resolve().parents[3] / "shared" / "data"))
     source = real / "l5" / "single_scene.zarr"
     if not source.is_dir():
         pytest.skip(f"no Level 5 zarr at {source} (set PEFT_MOTION_DATA_ROOT)")
-    copy = tmp_path / "scene.zarr"
-    shutil.copytree(source, copy)
-    open_zarr(copy)  # complete: opens
-    (copy / "agents" / "1").unlink()
+    shutil.copytree(source, tmp_path / "scene.zarr")
+    return tmp_path / "scene.zarr"
+
+
+def test_a_level5_zarr_with_a_deleted_chunk_is_refused(l5_copy):
+    from peft_motion.data.l5 import open_zarr
+
+    open_zarr(l5_copy)  # complete: opens
+    (l5_copy / "agents" / "1").unlink()
     with pytest.raises(ValueError, match=r"agents: 1 of \d+ chunk files are missing .*agents/1"):
-        open_zarr(copy)
+        open_zarr(l5_copy)
 
 
-def test_a_level5_zarr_with_a_corrupt_chunk_names_the_array_folder(tmp_path):
-    import os
-    import shutil
-    from pathlib import Path
-
+def test_a_level5_zarr_with_a_corrupt_chunk_names_the_array_folder(l5_copy):
     from peft_motion.data.l5 import open_zarr
 
-    real = Path(os.environ.get("PEFT_MOTION_DATA_ROOT", Path(__file__).resolve().parents[3] / "shared" / "data"))
-    source = real / "l5" / "single_scene.zarr"
-    if not source.is_dir():
-        pytest.skip(f"no Level 5 zarr at {source} (set PEFT_MOTION_DATA_ROOT)")
-    copy = tmp_path / "scene.zarr"
-    shutil.copytree(source, copy)
-    chunk = copy / "agents" / "1"
+    chunk = l5_copy / "agents" / "1"
     data = bytearray(chunk.read_bytes())
     data[20:60] = b"\xff" * 40
     chunk.write_bytes(bytes(data[: len(data) // 2]))  # garbled and truncated
-    zarr = open_zarr(copy)
+    zarr = open_zarr(l5_copy)
     assert len(zarr.agents[:100]) == 100  # the intact chunk still reads
-    with pytest.raises(ValueError, match=rf"{copy / 'agents'}: cannot read the chunk.*corrupt or truncated"):
+    with pytest.raises(ValueError, match=rf"{l5_copy / 'agents'}: cannot read the chunk.*corrupt or truncated"):
         zarr.agents[19990:20010]
 
 

@@ -136,7 +136,9 @@ def test_pretraining_can_start_from_a_saved_model(tiny_experiment, tmp_path):
     out = tiny_experiment.parent / "out"
     assert main(["pretrain", str(tiny_experiment)]) == 0
     start = out / "pretrained" / "model"
-    text = tiny_experiment.read_text().replace("learning_rate: 1.0e-3\n  max_train_windows", "learning_rate: 1.0e-12\n  max_train_windows")
+    text = tiny_experiment.read_text().replace(
+        "learning_rate: 1.0e-3\n  max_train_windows", "learning_rate: 1.0e-12\n  max_train_windows"
+    )
     continued = tiny_experiment.with_name("continued.yaml")
     continued.write_text(text.replace("pretrain:\n", f"pretrain:\n  init_from: {start}\n", 1))
     assert main(["pretrain", str(continued), "--output-dir", str(tmp_path / "continued")]) == 0
