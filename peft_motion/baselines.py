@@ -16,7 +16,7 @@ import torch
 from .metrics import topk_displacement_errors
 
 
-__all__ = ["CV_FAN", "constant_velocity", "constant_velocity_errors"]
+__all__ = ["CV_FAN", "constant_velocity", "constant_velocity_baselines", "constant_velocity_errors"]
 
 CV_FAN = {"angle_spread": 30.0, "speed_spread": 0.5}
 """The spread of the K-guess constant velocity in the tables: headings within ±30°, speeds within ±50 %."""
@@ -65,3 +65,13 @@ def constant_velocity_errors(windows, indices=None, num_samples: int = 1, **spre
     forecast = constant_velocity(xy[:, :obs_len], future.shape[1], num_samples, **spread)
     errors = topk_displacement_errors(forecast, forecast[:, :, -1], future)
     return {name: float(value.double().mean()) for name, value in errors.items()}
+
+
+def constant_velocity_baselines(windows, indices, num_samples: int) -> dict[str, dict[str, float]]:
+    """The two reference rows of the tables on ``windows[indices]``: ``constant_velocity`` (one guess) and
+    ``constant_velocity_fan_K`` (``num_samples`` guesses spread by :data:`CV_FAN`), each as its
+    :func:`constant_velocity_errors`."""
+    return {
+        "constant_velocity": constant_velocity_errors(windows, indices),
+        f"constant_velocity_fan_{num_samples}": constant_velocity_errors(windows, indices, num_samples, **CV_FAN),
+    }

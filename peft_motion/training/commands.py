@@ -218,13 +218,9 @@ def _evaluate(args) -> int:
     ]
     out = args.out or _evaluation_path(config, args.checkpoint, "_".join([args.split, *filter(None, setting)]))
     metrics = evaluate(trainer, dataset, config.evaluation.num_rounds)
-    from peft_motion.baselines import CV_FAN, constant_velocity_errors
+    from peft_motion.baselines import constant_velocity_baselines
 
-    k = config.evaluation.num_samples
-    baselines = {
-        "constant_velocity": constant_velocity_errors(data.windows, dataset.indices),
-        f"constant_velocity_fan_{k}": constant_velocity_errors(data.windows, dataset.indices, k, **CV_FAN),
-    }
+    baselines = constant_velocity_baselines(data.windows, dataset.indices, config.evaluation.num_samples)
     record = {
         "checkpoint": str(args.checkpoint),
         "split": args.split,

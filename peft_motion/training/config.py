@@ -19,7 +19,7 @@ import yaml
 
 from peft_motion.adaptation import METHODS as ADAPTATION_METHODS
 from peft_motion.precision import PRECISIONS
-from peft_motion.training.trainer import BATCHINGS, LR_SCHEDULES
+from peft_motion.training.trainer import BATCHINGS, LR_SCHEDULES, VALIDATION_METRICS
 from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 
 
@@ -478,8 +478,9 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
     for name in ("num_samples", "num_rounds", "val_rounds"):
         setattr(evaluation, name, _number(path, f"evaluation.{name}", getattr(evaluation, name), integer=True, low=1))
     evaluation.plot_scenes = _number(path, "evaluation.plot_scenes", evaluation.plot_scenes, integer=True, low=0)
-    if evaluation.val_metric not in ("ade", "fde"):
-        raise _fail(path, "evaluation.val_metric", f"expected 'ade' or 'fde', got {evaluation.val_metric!r}")
+    if evaluation.val_metric not in VALIDATION_METRICS:
+        expected = " or ".join(map(repr, VALIDATION_METRICS))
+        raise _fail(path, "evaluation.val_metric", f"expected {expected}, got {evaluation.val_metric!r}")
     _check_model_overrides(config)
     _check_method_options(config)
 

@@ -32,6 +32,9 @@ from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog,
 
 __all__ = ["BenchmarkResult", "plan_runs", "plot_adaptation", "run_benchmark", "write_plots"]
 
+_REFERENCE_SPLITS = {GENERALIZATION: "target_test", OWN_DOMAIN: "source_test"}
+"""The runs of the unadapted base, and the split each is evaluated on."""
+
 
 @dataclass
 class BenchmarkResult:
@@ -74,16 +77,16 @@ def run_settings(config: ExperimentConfig, run: tuple[str, int, int], pretrained
     if method == GENERALIZATION:
         return settings_digest({**generalization_settings(config, pretrained), "seed": seed})
     if method == OWN_DOMAIN:
-        return settings_digest({**generalization_settings(config, pretrained), "seed": seed, "split": "source_test"})
+        split = _REFERENCE_SPLITS[OWN_DOMAIN]
+        return settings_digest({**generalization_settings(config, pretrained), "seed": seed, "split": split})
     return settings_digest(adaptation_settings(config, config.method(method), n_target, seed, pretrained))
 
 
 def _run_one(config: ExperimentConfig, data, run: tuple[str, int, int], pretrained: Path, resume: bool = True) -> dict:
     method, n_target, seed = run
     run_dir = config.output_dir / "runs" / method / f"n{n_target}" / f"seed{seed}"
-    if method in (GENERALIZATION, OWN_DOMAIN):
-        split = "target_test" if method == GENERALIZATION else "source_test"
-        metrics, total = generalization_error(config, data, seed, run_dir, pretrained, split=split)
+    if method in _REFERENCE_SPLITS:
+        metrics, total = generalization_error(config, data, seed, run_dir, pretrained, split=_REFERENCE_SPLITS[method])
         record = {"method": method, "n_target": 0, "seed": seed, "metrics": metrics, "trainable": 0, "total": total}
     else:
         record = adapt(config, data, config.method(method), n_target, seed, run_dir, pretrained, resume).record()
@@ -236,14 +239,13 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
 def constant_velocity_rows(data, k: int) -> dict[str, dict[str, float]]:
     """Constant velocity on the target test set, as table rows: one guess, and the ``k``-guess fan (each scored
     with the table's top-``k`` metric names). Empty for data without trajectories in pixels (Level 5)."""
-    from peft_motion.baselines import CV_FAN, constant_velocity_errors
+    from peft_motion.baselines import CV_FAN, constant_velocity_baselines
 
     windows = getattr(data, "windows", None)
     if windows is None or not hasattr(windows, "xy"):
         return {}
-    ids = data.target_test.indices
-    one = constant_velocity_errors(windows, ids)
-    fan = constant_velocity_errors(windows, ids, k, **CV_FAN)
+    baselines = constant_velocity_baselines(windows, data.target_test.indices, k)
+    one, fan = baselines["constant_velocity"], baselines[f"constant_velocity_fan_{k}"]
     spread = f"±{CV_FAN['angle_spread']:g}°, ±{CV_FAN['speed_spread']:.0%} speed"
     return {
         "constant velocity (1 guess)": {f"min_{e}_{k}": one[f"min_{e}_1"] for e in ("ade", "fde")},

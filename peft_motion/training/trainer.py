@@ -29,8 +29,9 @@ __all__ = [
 
 BATCHINGS = ("random", "scene")
 LR_SCHEDULES = ("constant", "step", "one_cycle")
-VALIDATION_METRICS = ("ade", "fde")
 """``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
+VALIDATION_METRICS = ("ade", "fde")
+"""What the per-epoch validation measures: whole trajectories (``ade``, the authors') or the sampled goals only."""
 
 _MODEL_INPUTS = ("scene", "observed_maps")
 _PLANNER_INPUTS = ("image", "target_positions", "target_yaws", "target_availabilities")
@@ -329,13 +330,13 @@ class MotionTrainer(Trainer):
         # Seeded by (seed, round, first window id): the same draws whatever the batch order or process count.
         generator = torch.Generator(device=inputs["scene"].device)
         generator.manual_seed(self.args.seed * 1_000_003 + round_index * 10_007 + int(inputs["sample_id"][0]))
-        sample = model.sample_goals if self._goals_only else model.predict
-        prediction = sample(
+        prediction = model.predict(
             **{key: inputs[key] for key in _MODEL_INPUTS},
             observed=inputs["observed"],
             num_goals=self.num_samples,
             generator=generator,
             precision=self.precision,
+            with_trajectories=not self._goals_only,
         )
         return (prediction.goals,) if self._goals_only else (prediction.trajectories, prediction.goals)
 

@@ -94,12 +94,18 @@ def test_predict_shapes_and_seeded_determinism(kind, preset, overrides, k, n_way
     assert ((x >= 0) & (x <= 63) & (y >= 0) & (y <= 31)).all()
 
 
-def test_sample_goals_draws_the_goals_of_predict_without_decoding_trajectories(kind):
+def test_predict_without_trajectories_draws_the_same_goals_and_decodes_nothing(kind):
     model = tiny_model(kind, num_goals=4)
     batch = make_batch(model, height=32, width=32)
     goals_only, full = (
-        method(batch["scene"], batch["observed_maps"], batch["observed"], generator=torch.Generator().manual_seed(3))
-        for method in (model.sample_goals, model.predict)
+        model.predict(
+            batch["scene"],
+            batch["observed_maps"],
+            batch["observed"],
+            generator=torch.Generator().manual_seed(3),
+            with_trajectories=decode,
+        )
+        for decode in (False, True)
     )
     assert goals_only.trajectories is None
     assert torch.equal(goals_only.goals, full.goals) and torch.equal(goals_only.goal_logits, full.goal_logits)

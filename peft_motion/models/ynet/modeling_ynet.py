@@ -391,21 +391,6 @@ class YNetPreTrainedModel(PreTrainedModel):
         return YNetOutput(loss=loss, goal_logits=goal_logits, traj_logits=traj_logits)
 
     @torch.no_grad()
-    def sample_goals(
-        self,
-        scene: Tensor,
-        observed_maps: Tensor,
-        observed: Tensor | None = None,
-        num_goals: int | None = None,
-        generator: torch.Generator | None = None,
-        precision: str | None = None,
-    ) -> YNetPrediction:
-        """The first half of :meth:`predict`: encode and sample the waypoints, without decoding trajectories (the
-        top-K FDE needs only the goals). Returns a :class:`YNetPrediction` with ``trajectories=None``."""
-        prediction, _ = self._sample(scene, observed_maps, observed, num_goals, generator, precision)
-        return prediction
-
-    @torch.no_grad()
     def predict(
         self,
         scene: Tensor,
@@ -414,6 +399,7 @@ class YNetPreTrainedModel(PreTrainedModel):
         num_goals: int | None = None,
         generator: torch.Generator | None = None,
         precision: str | None = None,
+        with_trajectories: bool = True,
     ) -> YNetPrediction:
         """Sample ``num_goals`` (default ``config.num_goals``) goals and decode one trajectory per waypoint sample.
 
@@ -421,20 +407,9 @@ class YNetPreTrainedModel(PreTrainedModel):
         under a bfloat16 autocast; the goal probabilities, sampling, k-means and softargmax stay float32.
         ``observed (B, obs_len, 2)`` is needed only with ``config.use_cws`` (it uses the last observed position).
         K is ``num_goals`` with one waypoint, ``num_goals * config.num_trajectories`` with more (the authors' rule).
+        ``with_trajectories=False`` stops after the sampling (``trajectories`` is None): the top-K FDE needs only the
+        goals, and the K trajectory decodes are most of a forecast's cost.
         """
-        prediction, features = self._sample(scene, observed_maps, observed, num_goals, generator, precision)
-        device_type = scene.device.type
-        decoded = []
-        with autocast(precision, device_type):
-            cache = self.traj_decoder.skip_cache(features)  # computed once for all K waypoint sets
-        for k in range(prediction.waypoints.shape[1]):
-            with autocast(precision, device_type):
-                logits = self.decode_trajectories(features, prediction.waypoints[:, k], cache)
-            decoded.append(softargmax(logits.float()))
-        prediction.trajectories = torch.stack(decoded, dim=1)
-        return prediction
-
-    def _sample(self, scene, observed_maps, observed, num_goals, generator, precision):
         cfg = self.config
         num_goals = cfg.num_goals if num_goals is None else num_goals
         if isinstance(num_goals, bool) or not isinstance(num_goals, int) or num_goals < 1:
@@ -447,14 +422,25 @@ class YNetPreTrainedModel(PreTrainedModel):
             last_observed = observed[:, -1]
         if cfg.use_cws and cfg.num_waypoints > 1 and last_observed is None:
             raise ValueError(f"{type(self).__name__}.predict: config.use_cws needs `observed` (B, obs_len, 2)")
-        with autocast(precision, scene.device.type):
+        device_type = scene.device.type
+        with autocast(precision, device_type):
             features = self.encode(scene, observed_maps)
             goal_logits = self.goal_decoder(features).float()
         waypoints = sample_waypoints(
             goal_logits[:, cfg.waypoints], cfg, num_goals, last_observed, generator
         )  # (B, K, n_wp, 2)
         prediction = YNetPrediction(goals=waypoints[:, :, -1], waypoints=waypoints, goal_logits=goal_logits)
-        return prediction, features
+        if not with_trajectories:
+            return prediction
+        decoded = []
+        with autocast(precision, device_type):
+            cache = self.traj_decoder.skip_cache(features)  # computed once for all K waypoint sets
+        for k in range(waypoints.shape[1]):
+            with autocast(precision, device_type):
+                logits = self.decode_trajectories(features, waypoints[:, k], cache)
+            decoded.append(softargmax(logits.float()))
+        prediction.trajectories = torch.stack(decoded, dim=1)
+        return prediction
 
     @classmethod
     def from_official_checkpoint(
