@@ -137,7 +137,7 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as out:
             seconds, total, result = time_run(config, data, args.method, args.n_target, Path(out))
         largest = max(seconds, key=seconds.get)
-        cells = "".join(f"{seconds[p]:>8.1f} {seconds[p] / total:>3.0%}" for p in PHASES)
+        cells = "".join(f"{seconds[p]:>8.3f} {seconds[p] / total:>4.0%}" for p in PHASES)
         print(f"{metric:<11}{result.epochs:>7.0f}{cells}{total:>10.1f}  {largest}")
         k = config.evaluation.num_samples
         ade, fde = result.metrics[f"min_ade_{k}"], result.metrics[f"min_fde_{k}"]
