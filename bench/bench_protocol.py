@@ -15,7 +15,8 @@ Each ``--val-metric`` given is one run in the same process (``ade``: the authors
 whole-scene canvas instead of the config's crop (slow on a CPU: cap it with ``--epochs``).
 
     python bench/bench_protocol.py experiments/sdd_ped_to_biker_real.yaml [--method mosa] [--n-target 30]
-        [--val-metric ade fde] [--epochs 100] [--mode crop|scene] [--threads 2] [--max-test-windows N]
+        [--val-metric ade fde] [--epochs 100] [--mode crop|scene] [--threads 2] [--precision fp32|bf16|auto]
+        [--max-test-windows N]
 
 Wall-clock seconds of one run each; run it on a quiet machine.
 """
@@ -110,6 +111,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=float, default=None, help="override adapt.epochs")
     parser.add_argument("--mode", choices=("crop", "scene"), default=None, help="override data.mode")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--precision", choices=("fp32", "bf16", "auto"), default=None, help="override precision")
     parser.add_argument("--max-test-windows", type=int, default=None)
     args = parser.parse_args()
 
@@ -117,6 +119,8 @@ def main() -> None:
     warnings.simplefilter("ignore")
     config = load_experiment_config(args.config)
     config = dataclasses.replace(config, show_progress=False, torch_threads=args.threads, workers=1)
+    if args.precision:
+        config.precision = args.precision
     if args.mode:
         config.data.mode = args.mode
     if args.epochs is not None:

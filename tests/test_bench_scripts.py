@@ -20,16 +20,26 @@ def run_bench(script: str, *args: str) -> str:
     return result.stdout
 
 
-def test_bench_adapters_reports_step_floor_and_inference_ratios_in_both_layouts():
+def test_bench_adapters_reports_step_floor_and_inference_ratios_in_both_layouts_and_precisions():
     out = run_bench(
-        "bench_adapters.py", "--size", "32", "--batch", "2", "--repeats", "1", "--infer-repeats", "1", "--threads", "1"
-    )
+        "bench_adapters.py", "--size", "32x64", "--batch", "2", "--repeats", "1", "--infer-repeats", "1",
+        "--threads", "1",
+    )  # fmt: skip
+    assert "size=32x64" in out
     for layout in ("contiguous", "channels_last"):
-        section = out.split(f"-- layout {layout}:")[1].split("--")[0]
-        for label in ("MoSA step vs full FT", "floor step vs full FT", "merged MoSA vs base", "unmerged MoSA vs base"):
-            line = next(row for row in section.splitlines() if row.startswith(label))
-            best, median = (float(v) for v in RATIO.search(line).groups())
-            assert 0 < best and 0 < median
+        for precision in ("fp32", "bf16"):
+            section = out.split(f"-- layout {layout}, {precision}:")[1].split("--")[0]
+            for label in (
+                "MoSA step vs full FT",
+                "floor step vs full FT",
+                "merged MoSA vs base",
+                "unmerged MoSA vs base",
+            ):
+                line = next(row for row in section.splitlines() if row.startswith(label))
+                best, median = (float(v) for v in RATIO.search(line).groups())
+                assert 0 < best and 0 < median
+            above = next(row for row in section.splitlines() if row.startswith("MoSA above floor"))
+            assert re.search(r"best [+-]\d+\.\d{3}\s+median [+-]\d+\.\d{3}\s+\(target <= \+0\.03\)", above), above
     assert "(8,190 trainable)" in out  # r=1 on the nine encoder convs, the count
 
 
@@ -45,6 +55,21 @@ def test_bench_ynet_times_both_modes_in_both_layouts():
         ("forward+backward", "channels_last"),
     ]
     assert all(float(row[4]) > 0 for row in rows) and {row[-1] for row in rows[::2]} == {"1.00"}
+
+
+def test_bench_inference_times_predict_against_per_goal_fp32_decoding():
+    out = run_bench(
+        "bench_inference.py", "--size", "32x64", "--batch", "2", "--goals", "3", "--repeats", "1", "--threads", "1"
+    )
+    assert "canvas 32x64, batch 2, 3 goals" in out
+    rows = {
+        row.split()[0] + " " + row.split()[1]: row.split()
+        for row in out.splitlines()
+        if row.startswith(("per-goal", "predict"))
+    }
+    assert list(rows) == ["per-goal fp32", "predict fp32", "predict bf16"]
+    assert rows["per-goal fp32"][-1] == "1.00x" and all(float(row[2]) > 0 for row in rows.values())
+    assert re.search(r"bf16 predict vs per-goal fp32: \d+\.\d\dx \(target >= 2\.5x\)", out), out
 
 
 @pytest.fixture(scope="module")

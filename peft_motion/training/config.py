@@ -194,7 +194,7 @@ class ExperimentConfig:
     torch_threads: int | None = None
     workers: int = 1
     channels_last: bool | None = None
-    precision: str = "fp32"
+    precision: str = "auto"  # bf16 where the CPU computes it natively (AMX), else fp32
 
     @property
     def data_root(self) -> Path:
@@ -392,7 +392,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         torch_threads=raw.get("torch_threads"),
         workers=_number(path, "workers", raw.get("workers", 1), integer=True, low=1),
         channels_last=raw.get("channels_last"),
-        precision=raw.get("precision", "fp32"),
+        precision=raw.get("precision", "auto"),
     )
     if config.precision not in PRECISIONS:
         raise _fail(

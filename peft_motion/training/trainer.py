@@ -187,8 +187,8 @@ class MotionTrainer(Trainer):
             of a forecast's cost; select with ``metric_for_best_model="min_fde_K"``). Test evaluations (another
             ``metric_key_prefix``) and ``predict`` always forecast whole trajectories.
         precision: ``fp32``, ``bf16`` (the forward passes of training, evaluation and ``predict`` under a bfloat16
-            autocast; loss, sampling and k-means stay float32) or ``auto`` (``bf16`` where the device computes it
-            natively, e.g. a CPU with AMX). ``self.precision`` holds the resolved value.
+            autocast; loss, sampling and k-means stay float32) or ``auto``, the default (``bf16`` where the device
+            computes it natively, e.g. a CPU with AMX; else ``fp32``). ``self.precision`` holds the resolved value.
         *args, **kwargs: as ``transformers.Trainer``; the optimizer defaults to Adam (the paper's).
     """
 
@@ -204,7 +204,7 @@ class MotionTrainer(Trainer):
         lr_milestones: tuple[float, ...] = (20,),
         lr_gamma: float = 0.1,
         channels_last: bool | None = None,
-        precision: str = "fp32",
+        precision: str = "auto",
         batching: str = "random",
         validation_metric: str = "ade",
         **kwargs,
@@ -311,13 +311,15 @@ class MotionTrainer(Trainer):
         with torch.no_grad():
             if prediction_loss_only:
                 return self.compute_loss(model, inputs).detach(), None, None
-            rounds = [self._forecast(model, inputs, r) for r in range(self.num_rounds)]
+            rounds = self._forecast_rounds(model, inputs)
         outputs = tuple(torch.stack([r[i] for r in rounds], dim=1) for i in range(len(rounds[0])))
         if self.num_rounds == 1:
             outputs = tuple(output[:, 0] for output in outputs)
         return None, outputs, self._ground_truth(inputs)
 
-    def _forecast(self, model, inputs, round_index: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def _forecast_rounds(self, model, inputs) -> list[tuple[torch.Tensor, ...]]:
+        """One ``(trajectories, goals)`` (or ``(goals,)``) per sampling round; the draw-independent part of the
+        forecast (encoder, goal decoder) is computed once for all rounds."""
         model = self.accelerator.unwrap_model(model)
         if _is_planner_batch(inputs):
             if self.num_samples != 1:
@@ -326,19 +328,24 @@ class MotionTrainer(Trainer):
                 )
             with autocast(self.precision, self.args.device.type):
                 positions = model(image=inputs["image"]).positions.float()[:, None]
-            return positions, positions[:, :, -1]
+            return [(positions, positions[:, :, -1])] * self.num_rounds  # deterministic: every round is the same
         # Seeded by (seed, round, first window id): the same draws whatever the batch order or process count.
-        generator = torch.Generator(device=inputs["scene"].device)
-        generator.manual_seed(self.args.seed * 1_000_003 + round_index * 10_007 + int(inputs["sample_id"][0]))
-        prediction = model.predict(
+        generators = []
+        for round_index in range(self.num_rounds):
+            generator = torch.Generator(device=inputs["scene"].device)
+            generator.manual_seed(self.args.seed * 1_000_003 + round_index * 10_007 + int(inputs["sample_id"][0]))
+            generators.append(generator)
+        predictions = model.predict_rounds(
             **{key: inputs[key] for key in _MODEL_INPUTS},
+            generators=generators,
             observed=inputs["observed"],
             num_goals=self.num_samples,
-            generator=generator,
             precision=self.precision,
             with_trajectories=not self._goals_only,
         )
-        return (prediction.goals,) if self._goals_only else (prediction.trajectories, prediction.goals)
+        if self._goals_only:
+            return [(prediction.goals,) for prediction in predictions]
+        return [(prediction.trajectories, prediction.goals) for prediction in predictions]
 
     @staticmethod
     def _ground_truth(inputs) -> tuple[torch.Tensor, ...]:

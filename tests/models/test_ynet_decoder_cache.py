@@ -50,3 +50,45 @@ def test_an_adapted_first_conv_is_decoded_without_the_cache():
     features = base.encode(batch["scene"], batch["observed_maps"])
     assert base.traj_decoder.skip_cache(features) is None
     assert model.predict(batch["scene"], batch["observed_maps"], num_goals=2).trajectories.shape == (2, 2, 12, 2)
+
+
+@pytest.mark.parametrize("with_trajectories", [True, False])
+def test_predict_rounds_equal_one_predict_per_generator_and_encode_once(monkeypatch, with_trajectories):
+    model = tiny_model("ynet")
+    batch = make_batch(model, height=64, width=64)
+    seeds = [3, 4, 5]
+    singles = [
+        model.predict(
+            batch["scene"],
+            batch["observed_maps"],
+            num_goals=4,
+            generator=torch.Generator().manual_seed(seed),
+            with_trajectories=with_trajectories,
+        )
+        for seed in seeds
+    ]
+    encodes = []
+    original = type(model).encode
+    monkeypatch.setattr(type(model), "encode", lambda self, *a: encodes.append(1) or original(self, *a))
+    rounds = model.predict_rounds(
+        batch["scene"],
+        batch["observed_maps"],
+        [torch.Generator().manual_seed(seed) for seed in seeds],
+        num_goals=4,
+        with_trajectories=with_trajectories,
+    )
+    assert len(encodes) == 1 and len(rounds) == 3
+    assert not torch.equal(rounds[0].goals, rounds[1].goals)  # the rounds draw differently
+    for single, round_ in zip(singles, rounds):
+        torch.testing.assert_close(round_.goals, single.goals, rtol=0, atol=0)
+        if with_trajectories:
+            torch.testing.assert_close(round_.trajectories, single.trajectories, rtol=0, atol=0)
+        else:
+            assert round_.trajectories is None
+
+
+def test_predict_rounds_refuses_an_empty_list_of_rounds():
+    model = tiny_model("ynet")
+    batch = make_batch(model, height=64, width=64)
+    with pytest.raises(ValueError, match="at least one round"):
+        model.predict_rounds(batch["scene"], batch["observed_maps"], [])

@@ -30,7 +30,7 @@ def _write(tmp_path, text):
 @pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_experiment_config_loads(path):
     config = load_experiment_config(path)
-    pretrain_only = path.stem in ("sdd_trajnet", "demo_base")  # base models, no adaptation
+    pretrain_only = path.stem in ("sdd_trajnet", "sdd_trajnet_192", "demo_base")  # base models, no adaptation
     assert (config.adapt.methods or pretrain_only) and config.adapt.batch_size >= 10 or path.stem == "demo"
 
 

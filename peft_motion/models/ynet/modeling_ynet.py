@@ -157,23 +157,31 @@ class YNetDecoder(nn.Module):
 
     def forward_cached(self, features: list[Tensor], cache: list[Tensor], maps: list[Tensor]) -> Tensor:
         """:meth:`forward` on ``[cat(f, m) for f, m in zip(features, maps)]`` with the features' part taken from
-        :meth:`skip_cache`: the same logits up to float rounding, without convolving the features again."""
+        :meth:`skip_cache`: the same logits up to float rounding, without convolving the features again.
+
+        Each level's first conv sees ``cat(upsampled, maps)`` (the features' columns of its kernel are in the cache);
+        the sums and ReLUs after it run in place: at a whole-scene canvas those map-sized passes, not the
+        convolutions, are most of a decode."""
         features, maps = features[::-1], maps[::-1]
         convs = self._first_convs()
         centre = convs[0]
-        x = cache[0] + centre._conv_forward(maps[0], centre.weight[:, features[0].shape[1] :], None)
-        x = self.center[1:](x)
+        x = centre._conv_forward(maps[0], centre.weight[:, features[0].shape[1] :], None).add_(cache[0])
+        x = _run_inplace(self.center[1:], x)
         for level, (block, upsample_conv) in enumerate(zip(self.decoder, self.upsample_conv), start=1):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             up = upsample_conv(x)
             conv, split = convs[level], up.shape[1] + features[level].shape[1]
-            x = (
-                cache[level]
-                + conv._conv_forward(up, conv.weight[:, : up.shape[1]], None)
-                + conv._conv_forward(maps[level], conv.weight[:, split:], None)
-            )
-            x = block[1:](x)
+            weight = torch.cat([conv.weight[:, : up.shape[1]], conv.weight[:, split:]], dim=1)
+            x = conv._conv_forward(torch.cat([up, maps[level]], dim=1), weight, None).add_(cache[level])
+            x = _run_inplace(block[1:], x)
         return self.predictor(x)
+
+
+def _run_inplace(layers: nn.Sequential, x: Tensor) -> Tensor:
+    """``layers(x)`` with every ReLU applied in place (``x`` is a fresh intermediate)."""
+    for layer in layers:
+        x = x.relu_() if type(layer) is nn.ReLU else layer(x)
+    return x
 
 
 @dataclass
@@ -410,10 +418,30 @@ class YNetPreTrainedModel(PreTrainedModel):
         ``with_trajectories=False`` stops after the sampling (``trajectories`` is None): the top-K FDE needs only the
         goals, and the K trajectory decodes are most of a forecast's cost.
         """
+        return self.predict_rounds(
+            scene, observed_maps, [generator], observed, num_goals, precision, with_trajectories
+        )[0]
+
+    @torch.no_grad()
+    def predict_rounds(
+        self,
+        scene: Tensor,
+        observed_maps: Tensor,
+        generators: list[torch.Generator | None],
+        observed: Tensor | None = None,
+        num_goals: int | None = None,
+        precision: str | None = None,
+        with_trajectories: bool = True,
+    ) -> list[YNetPrediction]:
+        """:meth:`predict` once per generator (the authors' test rounds), each round drawing from its own generator;
+        what does not depend on the draw (the encoder features, the goal logits, the trajectory decoder's skip
+        cache) is computed once for all rounds. Round ``r`` equals ``predict(..., generator=generators[r])``."""
         cfg = self.config
         num_goals = cfg.num_goals if num_goals is None else num_goals
         if isinstance(num_goals, bool) or not isinstance(num_goals, int) or num_goals < 1:
             raise ValueError(f"{type(self).__name__}.predict: num_goals must be an integer >= 1, got {num_goals!r}")
+        if len(generators) < 1:
+            raise ValueError(f"{type(self).__name__}.predict_rounds: generators must hold at least one round")
         self._check_maps(scene, observed_maps)
         batch = observed_maps.shape[0]
         last_observed = None
@@ -426,21 +454,22 @@ class YNetPreTrainedModel(PreTrainedModel):
         with autocast(precision, device_type):
             features = self.encode(scene, observed_maps)
             goal_logits = self.goal_decoder(features).float()
-        waypoints = sample_waypoints(
-            goal_logits[:, cfg.waypoints], cfg, num_goals, last_observed, generator
-        )  # (B, K, n_wp, 2)
-        prediction = YNetPrediction(goals=waypoints[:, :, -1], waypoints=waypoints, goal_logits=goal_logits)
-        if not with_trajectories:
-            return prediction
-        decoded = []
-        with autocast(precision, device_type):
-            cache = self.traj_decoder.skip_cache(features)  # computed once for all K waypoint sets
-        for k in range(waypoints.shape[1]):
-            with autocast(precision, device_type):
-                logits = self.decode_trajectories(features, waypoints[:, k], cache)
-            decoded.append(softargmax(logits.float()))
-        prediction.trajectories = torch.stack(decoded, dim=1)
-        return prediction
+            cache = self.traj_decoder.skip_cache(features) if with_trajectories else None
+        predictions = []
+        for generator in generators:
+            waypoints = sample_waypoints(
+                goal_logits[:, cfg.waypoints], cfg, num_goals, last_observed, generator
+            )  # (B, K, n_wp, 2)
+            prediction = YNetPrediction(goals=waypoints[:, :, -1], waypoints=waypoints, goal_logits=goal_logits)
+            if with_trajectories:
+                decoded = []
+                for k in range(waypoints.shape[1]):
+                    with autocast(precision, device_type):
+                        logits = self.decode_trajectories(features, waypoints[:, k], cache)
+                    decoded.append(softargmax(logits))
+                prediction.trajectories = torch.stack(decoded, dim=1)
+            predictions.append(prediction)
+        return predictions
 
     @classmethod
     def from_official_checkpoint(

@@ -36,11 +36,19 @@ def expected_position(probabilities: Tensor) -> Tensor:
 
 def softargmax(logits: Tensor) -> Tensor:
     """Spatial soft-argmax (kornia-style, as the authors'): softmax over H*W with the max subtracted and ``+1e-6`` in
-    the denominator, then the expected pixel coordinates. ``(..., H, W)`` -> ``(..., 2)`` in ``(x, y)`` order."""
-    flat = logits.flatten(-2)
-    weights = torch.exp(flat - flat.max(dim=-1, keepdim=True).values)
-    weights = weights / (weights.sum(dim=-1, keepdim=True) + _SOFTARGMAX_EPS)
-    return expected_position(weights.view_as(logits))
+    the denominator, then the expected pixel coordinates. ``(..., H, W)`` -> float32 ``(..., 2)`` in ``(x, y)`` order.
+
+    Computed in float32 whatever the input dtype or memory layout, in one converting copy and in place after it:
+    the expectation divides the coordinate-weighted sums of ``exp`` by its total (the same quantity as normalising
+    each map first), so no other map-sized tensor is written."""
+    height, width = logits.shape[-2:]
+    weights = logits.to(torch.float32, memory_format=torch.contiguous_format, copy=True).view(-1, height, width)
+    flat = weights.view(-1, height * width)
+    flat.sub_(flat.max(dim=-1, keepdim=True).values).exp_()
+    total = flat.sum(dim=-1) + _SOFTARGMAX_EPS
+    xs, ys = _pixel_grid(height, width, weights)
+    position = torch.stack([weights.sum(-2) @ xs, weights.sum(-1) @ ys], dim=-1) / total[:, None]
+    return position.view(*logits.shape[:-2], 2)
 
 
 def sample_positions(

@@ -13,8 +13,9 @@ meaning (both are checked, then dropped); other keyword arguments override confi
 is no config field is a ``TypeError`` (as for any timm model). ``features_only`` is refused: the encoder's six
 feature maps are ``model.encode(scene, observed_maps)``.
 
-``ynet_sdd_trajnet`` is the model trained by this package on the SDD TrajNet split (``model_zoo/ynet_sdd_trajnet``);
-``pretrained=True`` loads its shipped weights from the zoo folder, offline.
+``ynet_sdd_trajnet`` (128-px crops) and ``ynet_sdd_trajnet_192`` (continued on 192-px crops) are the models trained
+by this package on the SDD TrajNet split (``model_zoo/<name>``); ``pretrained=True`` loads their shipped weights from
+the zoo folder, offline.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def _cfg(preset: str, **kwargs):
     }
 
 
-_ZOO_MODELS = {"ynet_sdd_trajnet": ("ynet", "sdd_shortterm")}
+_ZOO_MODELS = {"ynet_sdd_trajnet": ("ynet", "sdd_shortterm"), "ynet_sdd_trajnet_192": ("ynet", "sdd_shortterm")}
 """timm names of the trained zoo entries -> (architecture, preset the entry's config starts from)."""
 
 default_cfgs = generate_default_cfgs(
@@ -173,3 +174,9 @@ def ynet_mod_ind_longterm(pretrained=False, **kwargs) -> YNetMod:
 def ynet_sdd_trajnet(pretrained=False, **kwargs) -> YNet:
     """Y-Net trained by peft_motion on the SDD TrajNet pedestrians (crop 128 at resize 0.25; see the zoo card)."""
     return _create("ynet", "sdd_shortterm", pretrained, variant="ynet_sdd_trajnet", **kwargs)
+
+
+@register_model
+def ynet_sdd_trajnet_192(pretrained=False, **kwargs) -> YNet:
+    """``ynet_sdd_trajnet`` continued on 192-px crops (the real cyclist benchmark's input; see the zoo card)."""
+    return _create("ynet", "sdd_shortterm", pretrained, variant="ynet_sdd_trajnet_192", **kwargs)
