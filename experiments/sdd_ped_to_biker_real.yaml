@@ -3,14 +3,15 @@
 #
 #   peft-motion benchmark experiments/sdd_ped_to_biker_real.yaml
 #
-# Source: model_zoo/ynet_sdd_trajnet (Y-Net pretrained on the pedestrians of the 30 masked TrajNet train
-# videos; test ADE / FDE 7.77 / 12.07 px with TTST). Pretraining is skipped (pretrain.checkpoint).
+# Source: model_zoo/ynet_sdd_trajnet_192 (Y-Net pretrained on the pedestrians of the 30 masked TrajNet train
+# videos, model_zoo/ynet_sdd_trajnet, then continued on 192-px crops: experiments/sdd_trajnet_192.yaml). Pretraining
+# is skipped (pretrain.checkpoint).
 # Target: the cyclists (Biker) of every shipped raw SDD video with a mask (16 videos; hyang_12/13/14 and
 # nexus_10 have none: left out with a warning): 143 windows of 8 + 12 steps. 40 validation, 73 test, and the
 # N_target = 10 / 20 / 30 training windows are the first N ids of the remaining 30 (the authors' rule).
-# Geometry: the base's resize 0.25 and masks; the crop grows from 128 to 192 px (768 original px), centred
-# 6 steps ahead as the base was trained, so that every target test and validation goal lies inside the input
-# (73 / 73 and 40 / 40; at 128 px 17 of 73 lie outside).
+# Geometry: the base's resize 0.25, masks and 192-px crop (768 original px), centred 6 steps ahead as the base was
+# trained, so that every target test and validation goal lies inside the input (73 / 73 and 40 / 40; at the first
+# base's 128 px 17 of 73 lie outside).
 # Protocol: the authors' scripts/sdd/ped_to_biker (reference-implementation.md §4.4): 100 epochs, early
 # stop 30, x0.1 after epoch 20, Adam, batch 10, FT 5e-5, ET 5e-4, PA 5e-5, MoSA r = 1 at 3e-3 with
 # --smooth_val (selection on the mean of the last 9 validations, from epoch 9 on); 5 seeds, 3 test rounds.
@@ -47,7 +48,7 @@ model:
   overrides:
     predictor_bias_init: -9.704
 pretrain:
-  checkpoint: model_zoo/ynet_sdd_trajnet
+  checkpoint: model_zoo/ynet_sdd_trajnet_192
 adapt:
   epochs: 100
   early_stop: 30

@@ -194,7 +194,8 @@ FEW_SHOT = [
 
 REAL_CYCLISTS = [
     ("md", ("# Adapting the zoo's pedestrian base to real cyclists\n\n"
-     "`model_zoo/ynet_sdd_trajnet` is a Y-Net trained here on the pedestrians of the SDD TrajNet split. This tutorial "
+     "`model_zoo/ynet_sdd_trajnet_192` is a Y-Net trained here on the pedestrians of the SDD TrajNet split (128-px crops, "
+     "then continued on 192-px crops). This tutorial "
      "adapts it with MoSA to the cyclists of the real SDD videos in `../shared/data` — a scaled-down run of "
      "`experiments/sdd_ped_to_biker_real.yaml` (one seed, N = 10, a few epochs and test windows), so it takes a couple of "
      "minutes on a CPU. Without the data every cell says so and does nothing.")),
@@ -204,17 +205,16 @@ REAL_CYCLISTS = [
      "sdd_root = Path(os.environ.get(\"PEFT_MOTION_DATA_ROOT\", repo.parent / \"shared\" / \"data\")) / \"sdd\"\n"
      "have_data = (sdd_root / \"annotations\").is_dir()\n"
      "print(\"real SDD videos:\", sdd_root if have_data else f\"not found at {sdd_root}: skipping (set PEFT_MOTION_DATA_ROOT)\")\n"
-     "base = peft_motion.zoo.load(\"ynet_sdd_trajnet\")\n"
+     "base = peft_motion.zoo.load(\"ynet_sdd_trajnet_192\")\n"
      "assert sum(p.numel() for p in base.parameters()) == 1_641_381")),
-    ("md", ("The experiment is the shipped real config with a smaller budget. Its geometry: the base's resize 0.25 and a "
-     "192-px crop centred 6 steps ahead (the base was trained on 128-px crops; cyclists need the larger one for their "
-     "goals to lie inside the input).")),
+    ("md", ("The experiment is the shipped real config with a smaller budget. Its geometry is the base's: resize 0.25 "
+     "and a 192-px crop centred 6 steps ahead, large enough for every cyclist's goal to lie inside the input.")),
     ("code", ("work = Path(tempfile.mkdtemp())\n"
      "settings = yaml.safe_load((repo / \"experiments\" / \"sdd_ped_to_biker_real.yaml\").read_text())\n"
      "settings.update(output_dir=str(work / \"run\"), show_progress=False, workers=1, torch_threads=2)\n"
      "settings[\"data\"][\"root\"] = str(sdd_root)\n"
      "settings[\"data\"][\"source\"][\"scenes\"] = [\"quad_3\"]  # the base's own-domain row on one unseen video\n"
-     "settings[\"pretrain\"][\"checkpoint\"] = str(repo / \"model_zoo\" / \"ynet_sdd_trajnet\")\n"
+     "settings[\"pretrain\"][\"checkpoint\"] = str(repo / \"model_zoo\" / \"ynet_sdd_trajnet_192\")\n"
      "settings[\"adapt\"].update(epochs=3, n_target=[10], seeds=[1])\n"
      "settings[\"adapt\"][\"methods\"] = {\"mosa\": settings[\"adapt\"][\"methods\"][\"mosa\"]}\n"
      "settings[\"evaluation\"].update(num_rounds=1, max_test_windows=10, plot_scenes=3)\n"

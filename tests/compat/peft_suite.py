@@ -52,7 +52,7 @@ def pytest_configure(config):
         config.addinivalue_line("markers", f"{marker}: marker of PEFT's own suite")
 '''
 
-SELECT = "MoSA or PA"
+SELECT = "MoSAConfig or ParallelConfig"  # -k is case-insensitive: "PA" alone would match "parametrized"
 
 EXPECTED_FAILURES = {
     # (pattern on the test id) -> why it fails and why that is the method's scope, not a bug
@@ -104,9 +104,15 @@ def add_rows(root: Path) -> Path:
 
 def run(tests: Path, select: str) -> list[tuple[str, str, str]]:
     """(test id, outcome, message) of the selected tests."""
-    report = tests / "peft_motion_report.xml"
-    command = [sys.executable, "-m", "pytest", "tests/test_custom_models.py", "-q", "-k", select]
-    subprocess.run([*command, "-p", "no:cacheprovider", f"--junitxml={report}"], cwd=tests.parent, check=False)
+    report = tests.resolve() / "peft_motion_report.xml"
+    report.unlink(missing_ok=True)
+    # -o addopts=: PEFT's pyproject adds --cov options, which need pytest-cov (not a test dependency here).
+    command = [sys.executable, "-m", "pytest", "tests/test_custom_models.py", "-q", "-k", select, "-o", "addopts="]
+    finished = subprocess.run(
+        [*command, "-p", "no:cacheprovider", f"--junitxml={report}"], cwd=tests.parent, check=False
+    )
+    if not report.is_file():
+        raise SystemExit(f"pytest exited with {finished.returncode} before writing {report}: see its output above")
     results = []
     for case in ET.parse(report).getroot().iter("testcase"):
         name = f"{case.get('classname')}::{case.get('name')}"
@@ -125,7 +131,7 @@ def main(argv=None) -> int:
     parser.add_argument("--work", type=Path, default=None, help="folder for the sdist (default: a temporary one)")
     parser.add_argument("-k", dest="select", default=SELECT, help=f"pytest -k expression (default {SELECT!r})")
     args = parser.parse_args(argv)
-    work = args.work or Path(tempfile.mkdtemp(prefix="peft_suite_"))
+    work = (args.work or Path(tempfile.mkdtemp(prefix="peft_suite_"))).resolve()
     work.mkdir(parents=True, exist_ok=True)
     tests = add_rows(fetch_sdist(work))
     results = run(tests, args.select)

@@ -26,7 +26,7 @@ def scaled_down(tmp_path, monkeypatch):
     config.update(output_dir=str(tmp_path / "out"), show_progress=False, workers=1, torch_threads=2)
     config["data"]["root"] = str(SDD)
     config["data"]["source"]["scenes"] = ["quad_3"]  # the own-domain row on one video's pedestrians
-    config["pretrain"]["checkpoint"] = str(REPO / "model_zoo" / "ynet_sdd_trajnet")
+    config["pretrain"]["checkpoint"] = str(REPO / config["pretrain"]["checkpoint"])  # the zoo's 192-px base
     config["adapt"].update(epochs=2, n_target=[10], seeds=[1])
     config["adapt"]["methods"] = {name: config["adapt"]["methods"][name] for name in ("full", "mosa")}
     config["evaluation"].update(num_rounds=1, max_test_windows=6, plot_scenes=2)
