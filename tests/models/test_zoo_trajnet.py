@@ -57,7 +57,9 @@ def test_shipped_base_forecasts_the_trajnet_test_tracks(name, tmp_path, monkeypa
         data = build_experiment_data(config, model_config(config))
     subset = data.dataset(data.source_test.indices[::14])
     assert len(subset.indices) == 203
-    trainer = evaluation_trainer(YNet.from_pretrained(REPO / "model_zoo" / name), config, data.collator, tmp_path / "eval")
+    trainer = evaluation_trainer(
+        YNet.from_pretrained(REPO / "model_zoo" / name), config, data.collator, tmp_path / "eval"
+    )
     metrics = evaluate(trainer, subset, num_rounds=1)
     cv = constant_velocity_errors(data.windows, subset.indices)
     assert metrics["min_ade_20"] <= ade_bound and metrics["min_fde_20"] <= fde_bound, metrics
