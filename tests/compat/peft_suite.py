@@ -24,6 +24,8 @@ from importlib.metadata import version
 from pathlib import Path
 
 
+# No row sets init_weights=False: the suite's tests assume an identity adapter at init and turn the init off
+# themselves (testing_utils.set_init_weights_false) where they need a non-trivial one.
 ROWS = """
 import peft_motion  # noqa: E402  (registers MoSA and PA with PEFT)
 from peft_motion import MoSAConfig, ParallelConfig  # noqa: E402
@@ -32,14 +34,14 @@ TEST_CASES += [
     ("Vanilla MLP 1 MoSA", "MLP", MoSAConfig, {"target_modules": ["lin0"]}),
     ("Vanilla MLP 2 MoSA", "MLP", MoSAConfig, {"target_modules": ["lin0", "lin1"]}),
     ("Vanilla MLP 3 MoSA", "MLP", MoSAConfig, {"target_modules": ["lin0"], "modules_to_save": ["lin1"]}),
-    ("Vanilla MLP 4 MoSA", "MLP", MoSAConfig, {"target_modules": ["lin0"], "init_weights": False}),
+    ("Vanilla MLP 4 MoSA", "MLP", MoSAConfig, {"target_modules": ["lin0"], "r": 4}),
     ("Vanilla MLP 5 MoSA", "MLP", MoSAConfig, {"target_modules": ["lin0"], "mosa_dropout": 0.1}),
     ("Conv2d 1 MoSA", "Conv2d", MoSAConfig, {"target_modules": ["conv2d"]}),
-    ("Conv2d 2 MoSA", "Conv2d", MoSAConfig, {"target_modules": ["conv2d", "lin0"], "init_weights": False}),
+    ("Conv2d 2 MoSA", "Conv2d", MoSAConfig, {"target_modules": ["conv2d", "lin0"]}),
     ("Conv2d 3 MoSA", "Conv2d", MoSAConfig, {"target_modules": ["conv2d"], "conv_layout": "factorized"}),
     ("Conv2d 1x1 MoSA", "Conv2d1x1", MoSAConfig, {"target_modules": ["conv2d"]}),
     ("Conv2d 1 PA", "Conv2d", ParallelConfig, {"target_modules": ["conv2d"]}),
-    ("Conv2d 2 PA", "Conv2d", ParallelConfig, {"target_modules": ["conv2d"], "init_weights": False}),
+    ("Conv2d 2 PA", "Conv2d", ParallelConfig, {"target_modules": ["conv2d"], "modules_to_save": ["lin0"]}),
     ("Conv2d 1x1 PA", "Conv2d1x1", ParallelConfig, {"target_modules": ["conv2d"]}),
 ]
 """
@@ -56,6 +58,15 @@ SELECT = "MoSAConfig or ParallelConfig"  # -k is case-insensitive: "PA" alone wo
 
 EXPECTED_FAILURES = {
     # (pattern on the test id) -> why it fails and why that is the method's scope, not a bug
+    r"test_conv2d_padding\[.*-same-rectangular-dilated-Conv2d \d MoSA-": (
+        "the kernel layout (the authors' LoRA conv: delta W reshaped from a (c_out*k) x (c_in*k) product) needs a "
+        "square kernel, and this case has a 2x4 one; the ValueError says to use conv_layout='factorized' for it. "
+        "Y-Net has only 3x3 and 1x1 convs."
+    ),
+    r"\[(True-|False-)?ParallelConfig\]$": (
+        "PA (the paper's parallel adapter) adapts Conv2d layers only; these tests build their own ParallelConfig "
+        "targeting the MLP's Linear layers, which PA refuses with UnsupportedTargetError."
+    ),
 }
 
 
@@ -90,13 +101,14 @@ def add_rows(root: Path) -> Path:
     """Insert the MoSA / PA rows into the case table (before the tables derived from it are built)."""
     tests = root / "tests"
     path = tests / "test_custom_models.py"
-    source = path.read_text()
-    if "peft_motion" not in source:
-        anchor = "ALL_PEFT_CONFIG_CLASSES = "
-        if anchor not in source:
-            raise SystemExit(f"{path}: no line starting {anchor!r}; this peft version's suite is laid out differently")
-        source = source.replace(anchor, ROWS + "\n" + anchor, 1)
-        path.write_text(source)
+    pristine = path.with_name(path.name + ".orig")  # the sdist's file, kept so that the rows are rewritten each run
+    if not pristine.is_file():
+        pristine.write_text(path.read_text())
+    source = pristine.read_text()
+    anchor = "ALL_PEFT_CONFIG_CLASSES = "
+    if anchor not in source:
+        raise SystemExit(f"{path}: no line starting {anchor!r}; this peft version's suite is laid out differently")
+    path.write_text(source.replace(anchor, ROWS + "\n" + anchor, 1))
     (tests / "__init__.py").touch()
     (tests / "conftest.py").write_text(CONFTEST)
     return tests
