@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_adapters.py
 	$(PY) bench/bench_data.py
 	$(PY) bench/bench_precision.py
+	$(PY) bench/bench_inference.py
 
 # PEFT's own custom-model suite with MoSA / PA rows (downloads the peft sdist; not part of `make test`).
 peft-suite: $(STAMP)
