@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from peft_motion.cli import main
+from peft_motion.precision import resolve_precision
 from peft_motion.training.config import load_experiment_config
 from peft_motion.training.results import GENERALIZATION, ResultsLog
 
@@ -29,7 +30,9 @@ def test_pretrain_adapt_evaluate_commands_chain_and_agree(tiny_experiment, capsy
     assert main(["evaluate", str(tiny_experiment), "--checkpoint", str(run_dir / "model")]) == 0
     printed = capsys.readouterr().out
     adapter_results = Path(printed.rsplit("Results: ", 1)[1].strip())
-    assert adapter_results.parent.parent == out / "evaluate" and adapter_results.name == "target_test_fp32_r1.json"
+    precision = resolve_precision("auto")  # the config's default: bf16 where the CPU has it
+    assert adapter_results.parent.parent == out / "evaluate"
+    assert adapter_results.name == f"target_test_{precision}_r1.json"
     evaluated = json.loads(adapter_results.read_text())
     # same model, same test windows, same sampling seed: the evaluate command reproduces the adapt run's numbers
     assert evaluated["min_ade_5"] == pytest.approx(adapted["metrics"]["min_ade_5"])
