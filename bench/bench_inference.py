@@ -60,15 +60,18 @@ def main() -> None:
     scene = torch.rand(1, config.semantic_classes, height, width)
     observed_maps = torch.rand(args.batch, config.obs_len, height, width) * 2
 
+    variants = {"per-goal fp32": None} | {f"predict {precision}": precision for precision in args.precisions}
+
     def run(name: str) -> None:
         generator = torch.Generator().manual_seed(0)
         with torch.no_grad():
-            if name == "per-goal fp32":
+            if variants[name] is None:
                 per_goal_fp32(model, scene, observed_maps, args.goals, generator)
             else:
-                model.predict(scene, observed_maps, num_goals=args.goals, generator=generator, precision=name[8:])
+                model.predict(
+                    scene, observed_maps, num_goals=args.goals, generator=generator, precision=variants[name]
+                )
 
-    variants = ["per-goal fp32"] + [f"predict {precision}" for precision in args.precisions]
     for name in variants:  # warm-up
         run(name)
     times = {name: [] for name in variants}

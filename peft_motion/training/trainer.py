@@ -330,11 +330,11 @@ class MotionTrainer(Trainer):
                 positions = model(image=inputs["image"]).positions.float()[:, None]
             return [(positions, positions[:, :, -1])] * self.num_rounds  # deterministic: every round is the same
         # Seeded by (seed, round, first window id): the same draws whatever the batch order or process count.
-        generators = []
-        for round_index in range(self.num_rounds):
-            generator = torch.Generator(device=inputs["scene"].device)
-            generator.manual_seed(self.args.seed * 1_000_003 + round_index * 10_007 + int(inputs["sample_id"][0]))
-            generators.append(generator)
+        first_seed = self.args.seed * 1_000_003 + int(inputs["sample_id"][0])
+        generators = [
+            torch.Generator(device=inputs["scene"].device).manual_seed(first_seed + round_index * 10_007)
+            for round_index in range(self.num_rounds)
+        ]
         predictions = model.predict_rounds(
             **{key: inputs[key] for key in _MODEL_INPUTS},
             generators=generators,

@@ -45,10 +45,8 @@ def softargmax(logits: Tensor) -> Tensor:
     weights = logits.to(torch.float32, memory_format=torch.contiguous_format, copy=True).view(-1, height, width)
     flat = weights.view(-1, height * width)
     flat.sub_(flat.max(dim=-1, keepdim=True).values).exp_()
-    total = flat.sum(dim=-1) + _SOFTARGMAX_EPS
-    xs, ys = _pixel_grid(height, width, weights)
-    position = torch.stack([weights.sum(-2) @ xs, weights.sum(-1) @ ys], dim=-1) / total[:, None]
-    return position.view(*logits.shape[:-2], 2)
+    total = flat.sum(dim=-1, keepdim=True) + _SOFTARGMAX_EPS
+    return (expected_position(weights) / total).view(*logits.shape[:-2], 2)
 
 
 def sample_positions(
