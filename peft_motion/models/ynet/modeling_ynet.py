@@ -19,12 +19,9 @@ from transformers.utils import ModelOutput
 
 from ...precision import autocast
 from .configuration_ynet import YNetConfig, YNetModConfig
+from .fused import conv_relu, is_channels_last, run_layers
 from .heatmaps import crop_heatmaps, distance_template, gaussian_template
 from .sampling import sample_waypoints, softargmax
-
-
-def _is_channels_last(tensor: Tensor) -> bool:
-    return tensor.is_contiguous(memory_format=torch.channels_last) and not tensor.is_contiguous()
 
 
 def _conv3x3(in_channels: int, out_channels: int) -> nn.Conv2d:
@@ -64,7 +61,7 @@ class YNetEncoder(nn.Module):
     def forward(self, x: Tensor) -> list[Tensor]:
         features = []
         for stage in self.stages:
-            x = stage(x)
+            x = run_layers(stage, x)
             features.append(x)
         return features
 
@@ -92,14 +89,14 @@ class YNetModEncoder(nn.Module):
 
     def forward(self, scene: Tensor, motion: Tensor) -> list[Tensor]:
         features = []
-        layout = torch.channels_last if _is_channels_last(motion) else torch.contiguous_format
+        layout = torch.channels_last if is_channels_last(motion) else torch.contiguous_format
         for scene_stage, motion_stage in zip(self.scene_stages, self.motion_stages):
-            scene, motion = scene_stage(scene), motion_stage(motion)
+            scene, motion = run_layers(scene_stage, scene), run_layers(motion_stage, motion)
             fused = torch.cat([scene.expand(motion.shape[0], -1, -1, -1), motion], dim=1)
             features.append(fused.contiguous(memory_format=layout))  # an expanded input makes cat return NCHW
         x = features[-1]
         for stage in self.fusion_stages:
-            x = stage(x)
+            x = run_layers(stage, x)
             features.append(x)
         return features
 
@@ -131,11 +128,11 @@ class YNetDecoder(nn.Module):
 
     def forward(self, features: list[Tensor]) -> Tensor:
         features = features[::-1]
-        x = self.center(features[0])
+        x = run_layers(self.center, features[0])
         for skip, block, upsample_conv in zip(features[1:], self.decoder, self.upsample_conv):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             x = torch.cat([upsample_conv(x), skip], dim=1)
-            x = block(x)
+            x = run_layers(block, x)
         return self.predictor(x)
 
     def _first_convs(self) -> list[nn.Module]:
@@ -159,29 +156,22 @@ class YNetDecoder(nn.Module):
         """:meth:`forward` on ``[cat(f, m) for f, m in zip(features, maps)]`` with the features' part taken from
         :meth:`skip_cache`: the same logits up to float rounding, without convolving the features again.
 
-        Each level's first conv sees ``cat(upsampled, maps)`` (the features' columns of its kernel are in the cache);
-        the sums and ReLUs after it run in place: at a whole-scene canvas those map-sized passes, not the
-        convolutions, are most of a decode."""
+        Each level's first conv sees ``cat(upsampled, maps)`` (the features' columns of its kernel are in the cache)
+        and adds the cache and its ReLU as post-ops (:func:`~.fused.conv_relu`): at a whole-scene canvas those
+        map-sized passes, not the convolutions, were most of a decode."""
         features, maps = features[::-1], maps[::-1]
         convs = self._first_convs()
         centre = convs[0]
-        x = centre._conv_forward(maps[0], centre.weight[:, features[0].shape[1] :], None).add_(cache[0])
-        x = _run_inplace(self.center[1:], x)
+        x = conv_relu(centre, maps[0], centre.weight[:, features[0].shape[1] :], None, add=cache[0])
+        x = run_layers(self.center[2:], x)
         for level, (block, upsample_conv) in enumerate(zip(self.decoder, self.upsample_conv), start=1):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             up = upsample_conv(x)
             conv, split = convs[level], up.shape[1] + features[level].shape[1]
             weight = torch.cat([conv.weight[:, : up.shape[1]], conv.weight[:, split:]], dim=1)
-            x = conv._conv_forward(torch.cat([up, maps[level]], dim=1), weight, None).add_(cache[level])
-            x = _run_inplace(block[1:], x)
+            x = conv_relu(conv, torch.cat([up, maps[level]], dim=1), weight, None, add=cache[level])
+            x = run_layers(block[2:], x)
         return self.predictor(x)
-
-
-def _run_inplace(layers: nn.Sequential, x: Tensor) -> Tensor:
-    """``layers(x)`` with every ReLU applied in place (``x`` is a fresh intermediate)."""
-    for layer in layers:
-        x = x.relu_() if type(layer) is nn.ReLU else layer(x)
-    return x
 
 
 @dataclass
@@ -287,7 +277,7 @@ class YNetPreTrainedModel(PreTrainedModel):
         on CPU (oneDNN) channels_last makes training steps ~25% and ``predict`` ~15% faster.
         """
         weight = next(p for p in self.encoder.parameters() if p.ndim == 4)
-        return torch.channels_last if _is_channels_last(weight) else torch.contiguous_format
+        return torch.channels_last if is_channels_last(weight) else torch.contiguous_format
 
     def _init_weights(self, module):
         # torch's own Conv2d default (kaiming-uniform a=sqrt(5), uniform bias), instead of v5's N(0, 0.02)
