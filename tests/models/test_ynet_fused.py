@@ -102,3 +102,17 @@ def test_an_adapted_model_predicts_through_the_plain_path_for_its_wrapped_convs(
     prediction = model.predict(batch["scene"], batch["observed_maps"], num_goals=2)
     assert prediction.trajectories.shape == (2, 2, 12, 2) and torch.isfinite(prediction.trajectories).all()
     torch.testing.assert_close(batch["observed_maps"], before, rtol=0, atol=0)
+
+
+def test_a_forward_hook_is_honoured_without_gradients():
+    model = tiny_model("ynet").to(memory_format=torch.channels_last)
+    batch = make_batch(model, height=64, width=64)
+    seen = []
+    model.encoder.stages[1][1].register_forward_hook(lambda module, args, out: seen.append("encoder"))
+    model.traj_decoder.center[0].register_forward_hook(lambda module, args, out: seen.append("decoder"))
+    features = model.encode(batch["scene"], batch["observed_maps"])
+    assert model.traj_decoder.skip_cache(features) is None  # the cached path would bypass the hooked conv
+    seen.clear()
+    with torch.no_grad():
+        model.predict(batch["scene"], batch["observed_maps"], num_goals=2)
+    assert seen.count("encoder") == 1 and seen.count("decoder") == 2

@@ -59,10 +59,23 @@ def conv_relu(
     )
 
 
+def has_hooks(module: nn.Module) -> bool:
+    """Whether calling ``module`` runs forward hooks (its own or global ones: accelerate's offloading, feature
+    probes), which a fused call that bypasses ``module(x)`` would skip."""
+    from torch.nn.modules import module as module_state
+
+    return bool(
+        module._forward_hooks
+        or module._forward_pre_hooks
+        or module_state._global_forward_hooks
+        or module_state._global_forward_pre_hooks
+    )
+
+
 def run_layers(layers: nn.Sequential, x: Tensor) -> Tensor:
-    """``layers(x)``; without gradients, each plain conv followed by a ReLU is one fused call and other ReLUs run in
-    place on the intermediate they follow (never on ``x`` itself)."""
-    if torch.is_grad_enabled():
+    """``layers(x)``; without gradients or hooks, each plain conv followed by a ReLU is one fused call and other
+    ReLUs run in place on the intermediate they follow (never on ``x`` itself)."""
+    if torch.is_grad_enabled() or any(has_hooks(module) for module in (layers, *layers)):
         return layers(x)
     layers, fresh, index = list(layers), False, 0
     while index < len(layers):

@@ -19,7 +19,7 @@ from transformers.utils import ModelOutput
 
 from ...precision import autocast
 from .configuration_ynet import YNetConfig, YNetModConfig
-from .fused import conv_relu, is_channels_last, run_layers
+from .fused import conv_relu, has_hooks, is_channels_last, run_layers
 from .heatmaps import crop_heatmaps, distance_template, gaussian_template
 from .sampling import sample_waypoints, softargmax
 
@@ -141,9 +141,9 @@ class YNetDecoder(nn.Module):
     def skip_cache(self, features: list[Tensor]) -> list[Tensor] | None:
         """The part of each level's first conv that sees only the encoder features (bias included), for decoding many
         waypoint sets over the same features; ``None`` when a first conv is not a plain ``nn.Conv2d`` (an adapter
-        wraps it), where :meth:`forward` must be used."""
+        wraps it) or has forward hooks, where :meth:`forward` must be used."""
         convs = self._first_convs()
-        if any(type(conv) is not nn.Conv2d for conv in convs):
+        if any(type(conv) is not nn.Conv2d or has_hooks(conv) for conv in convs):
             return None
         features = features[::-1]
         offsets = [0] + [upsample.out_channels for upsample in self.upsample_conv]
