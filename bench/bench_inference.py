@@ -1,9 +1,11 @@
 """Y-Net inference (``predict``: encode, sample K goals, decode K trajectories) against per-goal fp32 decoding.
 
 The baseline is the authors' inference loop, timed in the same run: every one of the K goals decodes its
-trajectory from the concatenation of the encoder features and the goal's maps, in fp32. ``predict`` computes what
-does not depend on the goal once (the encoder features and, per trajectory-decoder level, the part of the first
-conv that sees only them) and runs the convolutions under ``--precisions`` (bf16 = the package's CPU autocast).
+trajectory from the concatenation of the encoder features and the goal's maps, in fp32, with the plain ops.
+``predict`` computes what does not depend on the goal once (the encoder features and, per trajectory-decoder
+level, the part of the first conv that sees only them) and runs the convolutions under ``--precisions`` (bf16 = the
+package's CPU autocast), with the sums and ReLUs as fused post-ops of the convolutions (``predict <precision>``)
+and without (``plain ops``, :func:`peft_motion.models.ynet.fused.plain_ops`).
 Rows: seconds per call (median of ``--repeats`` after one warm-up each, variants interleaved) and the speed-up
 over the baseline (target: bf16 ``predict`` at least 2.5x faster).
 
@@ -16,12 +18,14 @@ Wall-clock medians; run it on a quiet machine.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import time
 
 import torch
 
 from peft_motion import YNet, YNetConfig
+from peft_motion.models.ynet.fused import plain_ops
 from peft_motion.models.ynet.sampling import sample_waypoints, softargmax
 
 
@@ -60,17 +64,21 @@ def main() -> None:
     scene = torch.rand(1, config.semantic_classes, height, width)
     observed_maps = torch.rand(args.batch, config.obs_len, height, width) * 2
 
-    variants = {"per-goal fp32": None} | {f"predict {precision}": precision for precision in args.precisions}
+    # name -> (precision, fused): None for the baseline; "plain ops" rows show what the fused post-ops add
+    variants = {"per-goal fp32": None}
+    for precision in args.precisions:
+        variants |= {f"predict {precision} plain ops": (precision, False), f"predict {precision}": (precision, True)}
 
     def run(name: str) -> None:
         generator = torch.Generator().manual_seed(0)
         with torch.no_grad():
             if variants[name] is None:
-                per_goal_fp32(model, scene, observed_maps, args.goals, generator)
-            else:
-                model.predict(
-                    scene, observed_maps, num_goals=args.goals, generator=generator, precision=variants[name]
-                )
+                with plain_ops():
+                    per_goal_fp32(model, scene, observed_maps, args.goals, generator)
+                return
+            precision, fused = variants[name]
+            with contextlib.nullcontext() if fused else plain_ops():
+                model.predict(scene, observed_maps, num_goals=args.goals, generator=generator, precision=precision)
 
     for name in variants:  # warm-up
         run(name)
@@ -85,10 +93,10 @@ def main() -> None:
         f"{args.goals} goals{' (TTST)' if args.ttst else ''}, {args.repeats} repeats"
     )
     baseline = statistics.median(times["per-goal fp32"])
-    print(f"{'variant':<16} {'median s':>9} {'best s':>8} {'speed-up':>9}")
+    print(f"{'variant':<26} {'median s':>9} {'best s':>8} {'speed-up':>9}")
     for name in variants:
         median = statistics.median(times[name])
-        print(f"{name:<16} {median:9.2f} {min(times[name]):8.2f} {baseline / median:8.2f}x")
+        print(f"{name:<26} {median:9.2f} {min(times[name]):8.2f} {baseline / median:8.2f}x")
     if "bf16" in args.precisions:
         print(
             f"bf16 predict vs per-goal fp32: {baseline / statistics.median(times['predict bf16']):.2f}x "

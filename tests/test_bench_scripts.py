@@ -62,13 +62,16 @@ def test_bench_inference_times_predict_against_per_goal_fp32_decoding():
         "bench_inference.py", "--size", "32x64", "--batch", "2", "--goals", "3", "--repeats", "1", "--threads", "1"
     )
     assert "canvas 32x64, batch 2, 3 goals" in out
-    rows = {
-        row.split()[0] + " " + row.split()[1]: row.split()
-        for row in out.splitlines()
-        if row.startswith(("per-goal", "predict"))
-    }
-    assert list(rows) == ["per-goal fp32", "predict fp32", "predict bf16"]
-    assert rows["per-goal fp32"][-1] == "1.00x" and all(float(row[2]) > 0 for row in rows.values())
+    row = re.compile(r"^(per-goal fp32|predict \w+(?: plain ops)?) +([\d.]+) +([\d.]+) +([\d.]+)x$")
+    rows = {m[1]: m.groups()[1:] for m in map(row.match, out.splitlines()) if m}
+    assert list(rows) == [
+        "per-goal fp32",
+        "predict fp32 plain ops",
+        "predict fp32",
+        "predict bf16 plain ops",
+        "predict bf16",
+    ]
+    assert rows["per-goal fp32"][-1] == "1.00" and all(float(seconds) > 0 for seconds, _, _ in rows.values())
     assert re.search(r"bf16 predict vs per-goal fp32: \d+\.\d\dx \(target >= 2\.5x\)", out), out
 
 

@@ -10,7 +10,7 @@ from ynet_testing import make_batch, tiny_model
 
 from peft_motion import MoSAConfig
 from peft_motion.models.ynet import fused
-from peft_motion.models.ynet.fused import conv_relu, run_layers
+from peft_motion.models.ynet.fused import conv_relu, plain_ops, run_layers
 
 
 needs_onednn = pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="this torch build has no oneDNN")
@@ -74,6 +74,22 @@ def test_run_layers_equals_the_sequential_and_leaves_its_input_alone():
     torch.testing.assert_close(x, before, rtol=0, atol=0)
 
 
+def test_plain_ops_turns_the_fusion_off_within_its_block(monkeypatch):
+    layers = nn.Sequential(nn.Conv2d(3, 4, 3, padding=1), nn.ReLU())
+    x = torch.randn(1, 3, 8, 8).to(memory_format=torch.channels_last)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("fused call inside plain_ops")
+
+    monkeypatch.setattr(fused, "conv_relu", refuse)
+    with torch.no_grad():
+        with plain_ops():
+            assert not fused._fusable(layers[0], x)
+            torch.testing.assert_close(run_layers(layers, x), layers(x))
+        with pytest.raises(AssertionError, match="fused call"):
+            run_layers(layers, x)
+
+
 def test_run_layers_keeps_autograd_when_gradients_are_on():
     layers = nn.Sequential(nn.Conv2d(3, 4, 3, padding=1), nn.ReLU())
     run_layers(layers, torch.randn(1, 3, 8, 8)).sum().backward()
@@ -81,7 +97,7 @@ def test_run_layers_keeps_autograd_when_gradients_are_on():
 
 
 @pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
-def test_predict_is_the_same_with_and_without_fusion(monkeypatch, kind):
+def test_predict_is_the_same_with_and_without_fusion(kind):
     model = tiny_model(kind).to(memory_format=torch.channels_last)
     batch = make_batch(model, height=64, width=64)
 
@@ -91,8 +107,8 @@ def test_predict_is_the_same_with_and_without_fusion(monkeypatch, kind):
         return prediction.goal_logits, prediction.trajectories
 
     fused_run = run()
-    monkeypatch.setattr(fused, "_fusable", lambda conv, x, with_add=False: False)
-    torch.testing.assert_close(run(), fused_run, rtol=1e-5, atol=1e-4)
+    with plain_ops():
+        torch.testing.assert_close(run(), fused_run, rtol=1e-5, atol=1e-4)
 
 
 def test_an_adapted_model_predicts_through_the_plain_path_for_its_wrapped_convs():

@@ -9,9 +9,24 @@ plain ``nn.Conv2d``, a build without oneDNN), the same result is computed with t
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+_fusion = {"enabled": True}
+
+
+@contextmanager
+def plain_ops():
+    """Within the block, no-grad forwards use the plain ops too (the authors' path: baselines, debugging)."""
+    previous, _fusion["enabled"] = _fusion["enabled"], False
+    try:
+        yield
+    finally:
+        _fusion["enabled"] = previous
 
 
 def is_channels_last(tensor: Tensor) -> bool:
@@ -22,7 +37,8 @@ def _fusable(conv: nn.Module, x: Tensor, with_add: bool = False) -> bool:
     """Whether oneDNN can run the conv with its post-ops; a fused sum needs channels_last input (in NCHW torch
     falls back to an ``add_relu`` that has no bfloat16 kernel)."""
     return (
-        type(conv) is nn.Conv2d
+        _fusion["enabled"]
+        and type(conv) is nn.Conv2d
         and (is_channels_last(x) or not with_add)
         and conv.padding_mode == "zeros"
         and not isinstance(conv.padding, str)
@@ -75,7 +91,7 @@ def has_hooks(module: nn.Module) -> bool:
 def run_layers(layers: nn.Sequential, x: Tensor) -> Tensor:
     """``layers(x)``; without gradients or hooks, each plain conv followed by a ReLU is one fused call and other
     ReLUs run in place on the intermediate they follow (never on ``x`` itself)."""
-    if torch.is_grad_enabled() or any(has_hooks(module) for module in (layers, *layers)):
+    if not _fusion["enabled"] or torch.is_grad_enabled() or any(has_hooks(module) for module in (layers, *layers)):
         return layers(x)
     layers, fresh, index = list(layers), False, 0
     while index < len(layers):
