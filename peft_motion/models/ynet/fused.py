@@ -3,8 +3,10 @@
 In a no-grad forward at 192-px crops in bf16, the ReLUs and the skip-cache sums are about a third of a
 trajectory decode (``bench/bench_inference.py``): each is one more pass over a map-sized tensor. oneDNN applies
 them as post-ops of the convolution instead (``torch.ops.mkldnn._convolution_pointwise``, the op torch's
-inductor emits for the same pattern). Where that op cannot run (gradients needed, not CPU, a conv that is not a
-plain ``nn.Conv2d``, a build without oneDNN), the same result is computed with the usual ops.
+inductor emits for the same pattern). Where that op cannot run or must not (gradients needed, not CPU, a conv
+that is not a plain ``nn.Conv2d``, forward hooks, a build without oneDNN, inside :func:`plain_ops`), the same
+result is computed with the usual ops. In fp32 both give the same numbers to float rounding; in bf16 the fused sum
+adds before rounding to bfloat16 (on the real benchmark, top-20 ADE moves by at most 0.003 px, FDE not at all).
 """
 
 from __future__ import annotations
