@@ -90,6 +90,24 @@ def test_plain_ops_turns_the_fusion_off_within_its_block(monkeypatch):
             run_layers(layers, x)
 
 
+@needs_onednn
+def test_plain_ops_holds_for_its_own_thread_only():
+    import threading
+
+    conv, x, seen = nn.Conv2d(3, 4, 3, padding=1), torch.randn(1, 3, 8, 8), []
+
+    def other_thread():
+        with torch.no_grad():
+            seen.append(fused._fusable(conv, x))
+
+    with torch.no_grad(), plain_ops():
+        thread = threading.Thread(target=other_thread)
+        thread.start()
+        thread.join()
+        assert not fused._fusable(conv, x)
+    assert seen == [True]
+
+
 def test_run_layers_keeps_autograd_when_gradients_are_on():
     layers = nn.Sequential(nn.Conv2d(3, 4, 3, padding=1), nn.ReLU())
     run_layers(layers, torch.randn(1, 3, 8, 8)).sum().backward()

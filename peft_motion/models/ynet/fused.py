@@ -12,23 +12,26 @@ adds before rounding to bfloat16 (on the real benchmark, top-20 ADE moves by at 
 from __future__ import annotations
 
 from contextlib import contextmanager
+from contextvars import ContextVar
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.nn.modules import module as module_state
 
 
-_fusion = {"enabled": True}
+_FUSION_ENABLED = ContextVar("peft_motion_fusion_enabled", default=True)  # per thread / task, not process-wide
+_HAS_FUSED_CONV = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
 
 
 @contextmanager
 def plain_ops():
     """Within the block, no-grad forwards use the plain ops too (the authors' path: baselines, debugging)."""
-    previous, _fusion["enabled"] = _fusion["enabled"], False
+    token = _FUSION_ENABLED.set(False)
     try:
         yield
     finally:
-        _fusion["enabled"] = previous
+        _FUSION_ENABLED.reset(token)
 
 
 def is_channels_last(tensor: Tensor) -> bool:
@@ -39,15 +42,14 @@ def _fusable(conv: nn.Module, x: Tensor, with_add: bool = False) -> bool:
     """Whether oneDNN can run the conv with its post-ops; a fused sum needs channels_last input (in NCHW torch
     falls back to an ``add_relu`` that has no bfloat16 kernel)."""
     return (
-        _fusion["enabled"]
+        _HAS_FUSED_CONV
+        and _FUSION_ENABLED.get()
         and type(conv) is nn.Conv2d
         and (is_channels_last(x) or not with_add)
         and conv.padding_mode == "zeros"
         and not isinstance(conv.padding, str)
         and x.device.type == "cpu"
         and not torch.is_grad_enabled()
-        and torch.backends.mkldnn.is_available()
-        and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
     )
 
 
@@ -80,8 +82,6 @@ def conv_relu(
 def has_hooks(module: nn.Module) -> bool:
     """Whether calling ``module`` runs forward hooks (its own or global ones: accelerate's offloading, feature
     probes), which a fused call that bypasses ``module(x)`` would skip."""
-    from torch.nn.modules import module as module_state
-
     return bool(
         module._forward_hooks
         or module._forward_pre_hooks
@@ -93,7 +93,7 @@ def has_hooks(module: nn.Module) -> bool:
 def run_layers(layers: nn.Sequential, x: Tensor) -> Tensor:
     """``layers(x)``; without gradients or hooks, each plain conv followed by a ReLU is one fused call and other
     ReLUs run in place on the intermediate they follow (never on ``x`` itself)."""
-    if not _fusion["enabled"] or torch.is_grad_enabled() or any(has_hooks(module) for module in (layers, *layers)):
+    if not _FUSION_ENABLED.get() or torch.is_grad_enabled() or any(has_hooks(module) for module in (layers, *layers)):
         return layers(x)
     layers, fresh, index = list(layers), False, 0
     while index < len(layers):
