@@ -2,8 +2,9 @@
 
 For every (model, method, canvas, layout) case, a training step (forward + backward + Adam, batch 10 agents of one
 scene, the package's ``peft_motion.precision.autocast`` around the forward) is timed in ``fp32`` and ``bf16``
-alternately, so both see the same machine state; the report gives seconds per step, samples per second, the
-``bf16 / fp32`` speed-up, the step's FLOPs (``torch.utils.flop_counter``, counted once per case) as achieved
+alternately, so both see the same machine state, and in ``bf16`` once more with the fused ops turned off
+(``plain_ops``: the conv + ReLU and BCE fusions of ``peft_motion/models/ynet/fused.py``); the report gives seconds
+per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16 (``fused x``), the step's FLOPs (``torch.utils.flop_counter``, counted once per case) as achieved
 GFLOP/s, and that as a fraction of the matmul peak of the same precision, measured first in the same run
 (``--gemm`` square matrices). ``128x128`` is the TrajNet pretraining crop; ``256x256`` and ``416x512`` (a whole SDD
 scene at resize 0.25) the adaptation canvases.
@@ -17,6 +18,7 @@ Wall-clock medians after one warm-up step; run it on a quiet machine.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import time
 
@@ -25,10 +27,11 @@ from peft import get_peft_model
 from torch.utils.flop_counter import FlopCounterMode
 
 from peft_motion import MoSAConfig, YNet, YNetConfig, YNetMod, YNetModConfig
+from peft_motion.models.ynet.fused import plain_ops
 from peft_motion.precision import autocast, native_bf16
 
 
-PRECISIONS = ("fp32", "bf16")
+VARIANTS = ("fp32", "bf16", "bf16 plain")  # "bf16 plain": bf16 inside plain_ops()
 MODELS = {"ynet": (YNet, YNetConfig, ["encoder"]), "ynet_mod": (YNetMod, YNetModConfig, ["agent"])}
 
 
@@ -65,9 +68,10 @@ def make_batch(config, batch: int, height: int, width: int) -> dict[str, torch.T
     return {"scene": scene, "observed_maps": observed_maps, "future": future}
 
 
-def step(model, optimizer, batch, precision: str) -> None:
+def step(model, optimizer, batch, variant: str) -> None:
+    precision, plain = variant.split()[0], variant.endswith("plain")
     optimizer.zero_grad(set_to_none=True)
-    with autocast(precision):
+    with autocast(precision), plain_ops() if plain else contextlib.nullcontext():
         loss = model(**batch).loss
     loss.backward()
     optimizer.step()
@@ -79,15 +83,15 @@ def time_case(model_name, method, height, width, layout, batch_size, repeats) ->
     with FlopCounterMode(display=False) as counter:
         step(model, optimizer, batch, "fp32")
     flops = counter.get_total_flops()
-    for precision in PRECISIONS:  # warm-up
-        step(model, optimizer, batch, precision)
-    times = {precision: [] for precision in PRECISIONS}
+    for variant in VARIANTS:  # warm-up
+        step(model, optimizer, batch, variant)
+    times = {variant: [] for variant in VARIANTS}
     for _ in range(repeats):
-        for precision in PRECISIONS:
+        for variant in VARIANTS:
             start = time.perf_counter()
-            step(model, optimizer, batch, precision)
-            times[precision].append(time.perf_counter() - start)
-    return {"flops": flops, **{p: statistics.median(t) for p, t in times.items()}}
+            step(model, optimizer, batch, variant)
+            times[variant].append(time.perf_counter() - start)
+    return {"flops": flops, **{v: statistics.median(t) for v, t in times.items()}}
 
 
 def main(argv=None) -> None:
@@ -109,6 +113,7 @@ def main(argv=None) -> None:
     header = (
         f"{'model':<9}{'method':<7}{'canvas':<9}{'layout':<15}{'GFLOP':>7}"
         f"{'fp32 s':>9}{'bf16 s':>9}{'fp32 /s':>9}{'bf16 /s':>9}{'bf16 x':>8}{'fp32 %pk':>10}{'bf16 %pk':>10}"
+        f"{'plain s':>9}{'fused x':>9}"
     )
     print(header)
     for model_name in args.models:
@@ -122,7 +127,8 @@ def main(argv=None) -> None:
                         f"{model_name:<9}{method:<7}{size:<9}{layout:<15}{gflop:>7.0f}"
                         f"{r['fp32']:>9.3f}{r['bf16']:>9.3f}{args.batch / r['fp32']:>9.2f}{args.batch / r['bf16']:>9.2f}"
                         f"{r['fp32'] / r['bf16']:>8.2f}{100 * gflop / r['fp32'] / peak['fp32']:>9.1f}%"
-                        f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%",
+                        f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%"
+                        f"{r['bf16 plain']:>9.3f}{r['bf16 plain'] / r['bf16']:>9.2f}",
                         flush=True,
                     )
 

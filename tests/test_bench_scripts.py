@@ -103,7 +103,8 @@ def test_bench_precision_reports_fp32_and_bf16_with_the_matmul_peak():
         ("ynet_mod", "full"),
         ("ynet_mod", "mosa"),
     ]
-    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-1].endswith("%") for row in rows)
+    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-3].endswith("%") for row in rows)
+    assert all(float(row[-2]) > 0 and float(row[-1]) > 0 for row in rows)  # bf16 with plain ops, its ratio
 
 
 def test_bench_protocol_splits_an_adaptation_run_into_phases_for_each_validation_metric(tiny_experiment, monkeypatch):

@@ -230,15 +230,35 @@ class AdditiveTunerLayer(BaseTunerLayer):
         """The base layer's forward with ``weight`` in place of its own (needed when ``foldable`` can be True)."""
         raise NotImplementedError
 
+    def _folded_weight(self, adapters: list[str]) -> torch.Tensor:
+        weight = self.base_layer.weight
+        for adapter in adapters:
+            weight = weight + self.get_delta_weight(adapter).to(weight.dtype)
+        return weight
+
+    def _forward_adapters(self) -> list[str]:
+        return [a for a in self.active_adapters if a in self._adapter_container]
+
+    def single_conv(self) -> tuple[nn.Conv2d, torch.Tensor] | None:
+        """``(conv, weight)`` with this layer's forward equal to ``conv._conv_forward(x, weight, conv.bias)`` when it
+        is one plain convolution (adapters disabled, merged, or all foldable), else None: lets a caller fuse that
+        convolution with the op after it (:func:`peft_motion.models.ynet.fused.run_layers`)."""
+        base = self.base_layer
+        if type(base) is not nn.Conv2d or (self.disable_adapters and self.merged):  # that forward unmerges first
+            return None
+        adapters = self._forward_adapters()
+        if self.disable_adapters or self.merged or not adapters:
+            return base, base.weight
+        if not all(self.foldable(adapter) for adapter in adapters):
+            return None
+        return base, self._folded_weight(adapters)
+
     def _adapted_forward(self, x: torch.Tensor, adapters: list[str]) -> torch.Tensor:
         # Folding needs a plain base layer: a wrapped one (another PEFT method) must run its own forward.
         plain_base = self.base_layer is self.get_base_layer()
         folded = [a for a in adapters if plain_base and self.foldable(a)]
         if folded:
-            weight = self.base_layer.weight
-            for adapter in folded:
-                weight = weight + self.get_delta_weight(adapter).to(weight.dtype)
-            result = self.forward_with_weight(x, weight)
+            result = self.forward_with_weight(x, self._folded_weight(folded))
         else:
             result = self.base_layer(x)
         for adapter in adapters:
@@ -273,7 +293,7 @@ class AdditiveTunerLayer(BaseTunerLayer):
                     "Cannot pass `adapter_names` when there are merged adapters, please call `unmerge_adapter` first."
                 )
             return self._mixed_batch_forward(x, adapter_names)
-        adapters = [a for a in self.active_adapters if a in self._adapter_container]
+        adapters = self._forward_adapters()
         if self.merged or not adapters:
             return self.base_layer(x)
         return self._adapted_forward(x, adapters)

@@ -8,6 +8,8 @@ from peft_motion.models.ynet.heatmaps import (
     default_template_size,
     distance_template,
     gaussian_template,
+    paste_heatmaps,
+    support_box,
 )
 
 
@@ -64,3 +66,38 @@ def test_crop_rejects_non_finite_coordinates(bad):
 def test_crop_rejects_wrong_xy_shape():
     with pytest.raises(ValueError, match=r"\(\.\.\., 2\)"):
         crop_heatmaps(distance_template(65), torch.zeros(3, 3), 8, 8)
+
+
+@pytest.mark.parametrize("size, kernel_length", [(1050, 31), (64, 31), (40, 8)])
+@pytest.mark.parametrize("lead", [(7,), (2, 3)])
+def test_paste_equals_the_crop_of_a_template_with_a_zero_border(size, kernel_length, lead):
+    template = gaussian_template(size, kernel_length, 4.0)
+    box = support_box(template)
+    low = size // 2 - kernel_length // 2
+    assert box == (low, low, low + kernel_length, low + kernel_length)
+    generator = torch.Generator().manual_seed(0)
+    # inside, on and across the borders, and far outside the 48 x 40 maps
+    xy = torch.rand(*lead, 2, generator=generator) * torch.tensor([2 * 40.0, 2 * 48.0]) - torch.tensor([20.0, 24.0])
+    xy.view(-1, 2)[0] = torch.tensor([-3000.0, 5000.0])
+    torch.testing.assert_close(
+        paste_heatmaps(template, box, xy, 48, 40), crop_heatmaps(template, xy, 48, 40), rtol=0, atol=0
+    )
+
+
+def test_paste_keeps_the_layout_of_like_and_checks_its_input():
+    template = gaussian_template(200, 31, 4.0)
+    xy = torch.tensor([[[10.0, 12.0], [30.0, 5.0], [0.0, 0.0]], [[47.0, 39.0], [-5.0, 20.0], [25.0, 25.0]]])
+    like = torch.empty(2, 3, 40, 48).to(memory_format=torch.channels_last)
+    maps = paste_heatmaps(template, support_box(template), xy, 40, 48, like=like)
+    assert maps.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(maps, crop_heatmaps(template, xy, 40, 48), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        paste_heatmaps(template, support_box(template), torch.tensor([[float("nan"), 1.0]]), 40, 48)
+    with pytest.raises(ValueError, match=r"\(\.\.\., 2\)"):
+        paste_heatmaps(template, support_box(template), torch.zeros(3, 3), 40, 48)
+
+
+def test_support_box_is_none_where_the_template_reaches_its_border():
+    assert support_box(distance_template(64)) is None
+    assert support_box(gaussian_template(31, 31, 4.0)) is None
+    assert support_box(torch.zeros(9, 9)) == (0, 0, 0, 0)

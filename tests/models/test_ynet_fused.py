@@ -1,5 +1,5 @@
-"""The inference-only fused conv + add + ReLU: the same numbers as the plain ops, used only without gradients, on
-plain convolutions, and never writing into its input."""
+"""The fused conv + add + ReLU and the fused BCE: the same numbers and gradients as the plain ops, on plain
+convolutions and on adapter layers that fold into one, never writing into their input, and off inside ``plain_ops``."""
 
 import pytest
 import torch
@@ -8,9 +8,9 @@ from peft import get_peft_model
 from torch import nn
 from ynet_testing import make_batch, tiny_model
 
-from peft_motion import MoSAConfig
+from peft_motion import MoSAConfig, ParallelConfig
 from peft_motion.models.ynet import fused
-from peft_motion.models.ynet.fused import conv_relu, plain_ops, run_layers
+from peft_motion.models.ynet.fused import bce_with_logits, conv_relu, plain_ops, run_layers
 
 
 needs_onednn = pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="this torch build has no oneDNN")
@@ -50,12 +50,11 @@ def test_fused_conv_under_bf16_autocast_is_within_bf16_rounding(channels_last):
     torch.testing.assert_close(out.float(), reference.float(), rtol=2e-2, atol=5e-2)
 
 
-def test_the_plain_ops_run_where_gradients_or_a_foreign_conv_are_involved():
+def test_the_plain_ops_run_where_a_foreign_conv_is_involved():
     conv = nn.Conv2d(3, 4, 3, padding="same")
     x = torch.randn(1, 3, 8, 8)
     with torch.no_grad():
         assert not fused._fusable(conv, x)  # a string padding
-    assert not fused._fusable(nn.Conv2d(3, 4, 3, padding=1), x)  # gradients enabled
 
     class Wrapped(nn.Conv2d):
         pass
@@ -108,10 +107,179 @@ def test_plain_ops_holds_for_its_own_thread_only():
     assert seen == [True]
 
 
-def test_run_layers_keeps_autograd_when_gradients_are_on():
-    layers = nn.Sequential(nn.Conv2d(3, 4, 3, padding=1), nn.ReLU())
-    run_layers(layers, torch.randn(1, 3, 8, 8)).sum().backward()
-    assert layers[0].weight.grad is not None
+def _gradients(function, *tensors):
+    """``function(*tensors)`` and the gradients of a fixed random projection of it w.r.t. each tensor."""
+    leaves = [t.detach().clone().requires_grad_(t.requires_grad) for t in tensors]
+    out = function(*leaves)
+    projection = torch.randn(out.shape, generator=torch.Generator().manual_seed(3)).to(out.dtype)
+    wanted = [leaf for leaf in leaves if leaf.requires_grad]
+    return out, torch.autograd.grad((out * projection).sum(), wanted)
+
+
+@needs_onednn
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("with_add", [False, True])
+@pytest.mark.parametrize("with_bias", [False, True])
+@pytest.mark.parametrize("input_grad", [False, True])
+def test_fused_conv_with_gradients_matches_the_plain_ops(channels_last, with_add, with_bias, input_grad):
+    torch.manual_seed(0)
+    conv = nn.Conv2d(5, 7, 3, padding=1, stride=1, bias=with_bias)
+    x, add = torch.randn(2, 5, 12, 10).requires_grad_(input_grad), torch.randn(2, 7, 12, 10).requires_grad_()
+    if channels_last:
+        conv, x, add = (t.to(memory_format=torch.channels_last) for t in (conv, x, add))
+    tensors = (x, conv.weight) + ((conv.bias,) if with_bias else ()) + ((add,) if with_add else ())
+    assert fused._fusable(conv, x, with_add=with_add) == (channels_last or not with_add)
+
+    def run(x, weight, *rest):
+        bias = rest[0] if with_bias else None
+        return conv_relu(conv, x, weight, bias, add=rest[-1] if with_add else None)
+
+    out, grads = _gradients(run, *tensors)
+    with plain_ops():
+        reference, reference_grads = _gradients(run, *tensors)
+    torch.testing.assert_close(out, reference, rtol=1e-5, atol=1e-5)
+    assert len(grads) == len(reference_grads) == sum(t.requires_grad for t in tensors)
+    for grad, reference_grad in zip(grads, reference_grads):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-4)
+
+
+@needs_onednn
+def test_fused_conv_gradients_under_bf16_autocast_reach_the_float32_weight():
+    torch.manual_seed(0)
+    conv = nn.Conv2d(8, 8, 3, padding=1).to(memory_format=torch.channels_last)
+    x = torch.randn(2, 8, 16, 16).to(memory_format=torch.channels_last).requires_grad_()
+
+    def run(x, weight, bias):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return conv_relu(conv, x, weight, bias)
+
+    out, grads = _gradients(run, x, conv.weight, conv.bias)
+    with plain_ops():
+        reference, reference_grads = _gradients(run, x, conv.weight, conv.bias)
+    assert out.dtype == torch.bfloat16 and [g.dtype for g in grads] == [torch.float32] * 3
+    torch.testing.assert_close(out, reference, rtol=0, atol=0)  # the ReLU commutes with bf16 rounding
+    for grad, reference_grad in zip(grads, reference_grads):
+        torch.testing.assert_close(grad, reference_grad, rtol=0, atol=0)
+
+
+ADAPTERS = {
+    "mosa": MoSAConfig(r=2, target_modules=["0", "2"]),
+    "mosa_factorized": MoSAConfig(r=2, target_modules=["0", "2"], conv_layout="factorized"),
+    "parallel": ParallelConfig(target_modules=["0", "2"]),
+}
+
+
+class _Stack(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.layers = nn.Sequential(nn.Conv2d(3, 4, 3, padding=1), nn.ReLU(), nn.Conv2d(4, 4, 3, padding=1), nn.ReLU())
+
+    def forward(self, x):
+        return run_layers(self.layers, x)
+
+
+@needs_onednn
+@pytest.mark.parametrize("adapter", list(ADAPTERS))
+def test_run_layers_fuses_adapter_layers_that_fold_into_one_conv_with_the_same_gradients(adapter, monkeypatch):
+    torch.manual_seed(0)
+    model = get_peft_model(_Stack(), ADAPTERS[adapter])
+    for name, parameter in model.named_parameters():
+        if parameter.requires_grad:  # the adapters start at zero; make them count
+            nn.init.normal_(parameter, std=0.1)
+    x = torch.randn(2, 3, 8, 8).to(memory_format=torch.channels_last)
+    calls = []
+    monkeypatch.setattr(
+        fused._ConvReLU, "apply", lambda *a, _apply=fused._ConvReLU.apply: calls.append(1) or _apply(*a)
+    )
+
+    def loss_and_grads():
+        model.zero_grad(set_to_none=True)
+        loss = model(x).square().mean()
+        loss.backward()
+        return loss, [p.grad for p in model.parameters() if p.requires_grad]
+
+    loss, grads = loss_and_grads()
+    assert len(calls) == (0 if adapter == "mosa_factorized" else 2)  # a factorised delta is a second conv
+    with plain_ops():
+        reference, reference_grads = loss_and_grads()
+    torch.testing.assert_close(loss, reference, rtol=1e-6, atol=0)
+    for grad, reference_grad in zip(grads, reference_grads):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-6)
+
+
+def test_single_conv_declines_where_the_adapter_forward_is_not_one_conv():
+    model = get_peft_model(_Stack(), MoSAConfig(r=2, target_modules=["0"], mosa_dropout=0.5))
+    layer = model.base_model.model.layers[0]
+    model.train()
+    assert layer.single_conv() is None  # active dropout: the delta sees another input
+    model.eval()
+    conv, weight = layer.single_conv()
+    assert conv is layer.get_base_layer() and weight is not conv.weight
+    with model.disable_adapter():
+        assert layer.single_conv()[1] is conv.weight
+    model.merge_adapter()
+    assert layer.single_conv()[1] is conv.weight
+
+
+def test_hooks_on_an_adapter_layer_and_on_its_base_conv_are_honoured():
+    model = get_peft_model(_Stack(), MoSAConfig(r=2, target_modules=["0"]))
+    layer, seen = model.base_model.model.layers[0], []
+    layer.register_forward_hook(lambda *args: seen.append("adapter layer"))
+    layer.get_base_layer().register_forward_hook(lambda *args: seen.append("base conv"))
+    x = torch.randn(1, 3, 8, 8).to(memory_format=torch.channels_last)
+    model(x).sum().backward()
+    assert seen == ["adapter layer"]  # the folded conv W + dW never calls the base module, fused or not
+    seen.clear()
+    with model.disable_adapter():
+        model(x)
+    assert seen == ["base conv", "adapter layer"]
+
+
+@pytest.mark.parametrize("layout", ["contiguous", "channels_last", "mixed"])
+def test_fused_bce_matches_torch_in_value_and_gradient(layout):
+    torch.manual_seed(0)
+    logits = torch.randn(3, 4, 9, 7) * 6
+    targets = torch.rand(3, 4, 9, 7) * (torch.rand(3, 4, 9, 7) > 0.8)
+    if layout != "contiguous":
+        logits = logits.to(memory_format=torch.channels_last)
+    if layout == "channels_last":
+        targets = targets.to(memory_format=torch.channels_last)
+    logits.requires_grad_()
+    loss = bce_with_logits(logits, targets)
+    (grad,) = torch.autograd.grad(loss * 1000, logits)
+    reference = F.binary_cross_entropy_with_logits(logits, targets)
+    (reference_grad,) = torch.autograd.grad(reference * 1000, logits)
+    torch.testing.assert_close(loss, reference, rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-7)
+
+
+def test_fused_bce_checks_its_inputs_and_steps_aside_inside_plain_ops(monkeypatch):
+    with pytest.raises(ValueError, match=r"same shape and dtype"):
+        bce_with_logits(torch.zeros(2, 3), torch.zeros(2, 4))
+    with pytest.raises(ValueError, match=r"same shape and dtype"):
+        bce_with_logits(torch.zeros(2, 3), torch.zeros(2, 3, dtype=torch.float64))
+    monkeypatch.setattr(fused._BCEWithLogitsMean, "apply", lambda *args: pytest.fail("fused BCE inside plain_ops"))
+    with plain_ops():
+        assert torch.isclose(bce_with_logits(torch.zeros(2, 3), torch.ones(2, 3)), torch.log(torch.tensor(2.0)))
+
+
+@pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
+def test_a_training_step_is_the_same_with_and_without_fusion(kind):
+    model = tiny_model(kind).to(memory_format=torch.channels_last)
+    batch = make_batch(model, height=64, width=64)
+
+    def loss_and_grads():
+        model.zero_grad(set_to_none=True)
+        loss = model(batch["scene"], batch["observed_maps"], batch["future"]).loss
+        loss.backward()
+        return loss, [p.grad for p in model.parameters()]
+
+    loss, grads = loss_and_grads()
+    with plain_ops():
+        reference, reference_grads = loss_and_grads()
+    torch.testing.assert_close(loss, reference, rtol=1e-6, atol=0)
+    for grad, reference_grad in zip(grads, reference_grads):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])

@@ -1,12 +1,15 @@
-"""Inference-only conv + (add) + ReLU in one oneDNN call on CPU.
+"""Fused ops on CPU: conv + (add) + ReLU in one oneDNN call, and a BCE-with-logits in two passes.
 
-In a no-grad forward at 192-px crops in bf16, the ReLUs and the skip-cache sums are about a third of a
-trajectory decode (``bench/bench_inference.py``): each is one more pass over a map-sized tensor. oneDNN applies
-them as post-ops of the convolution instead (``torch.ops.mkldnn._convolution_pointwise``, the op torch's
-inductor emits for the same pattern). Where that op cannot run or must not (gradients needed, not CPU, a conv
-that is not a plain ``nn.Conv2d``, forward hooks, a build without oneDNN, inside :func:`plain_ops`), the same
-result is computed with the usual ops. In fp32 both give the same numbers to float rounding; in bf16 the fused sum
-adds before rounding to bfloat16 (on the real benchmark, top-20 ADE moves by at most 0.003 px, FDE not at all).
+Map-sized elementwise passes, not the convolutions, are much of Y-Net's cost at whole-scene canvases: the ReLUs,
+the skip-cache sums of a trajectory decode (``bench/bench_inference.py``), and in a training step the loss
+(torch's BCE composite, about a sixth of a bf16 step at 256x256). oneDNN applies the ReLU and the sum as post-ops of
+the convolution (``torch.ops.mkldnn._convolution_pointwise``, the op torch's inductor emits for the same pattern);
+with gradients, :class:`_ConvReLU` keeps that forward and runs the convolution's own backward. Adapter layers whose
+adapters fold into one convolution (MoSA ``kernel`` layout, parallel adapters) are fused the same way. Where the
+fused op cannot run or must not (not CPU, a conv that is not a plain ``nn.Conv2d``, forward hooks, a build without
+oneDNN, inside :func:`plain_ops`), the same result is computed with the usual ops. In fp32 both give the same
+numbers to float rounding; in bf16 the fused sum adds before rounding to bfloat16 (on the real benchmark, top-20
+ADE moves by at most 0.003 px, FDE not at all). Double backward through a fused op is not supported.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from contextvars import ContextVar
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
 from torch.nn.modules import module as module_state
 
 
@@ -26,7 +30,7 @@ _HAS_FUSED_CONV = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkl
 
 @contextmanager
 def plain_ops():
-    """Within the block, no-grad forwards use the plain ops too (the authors' path: baselines, debugging)."""
+    """Within the block, forwards use the plain ops (the authors' path: baselines, debugging, double backward)."""
     token = _FUSION_ENABLED.set(False)
     try:
         yield
@@ -49,8 +53,48 @@ def _fusable(conv: nn.Module, x: Tensor, with_add: bool = False) -> bool:
         and conv.padding_mode == "zeros"
         and not isinstance(conv.padding, str)
         and x.device.type == "cpu"
-        and not torch.is_grad_enabled()
     )
+
+
+class _ConvReLU(torch.autograd.Function):
+    """``relu(conv(x) + add)`` as one oneDNN call forward; backward masks the gradient with the saved output and
+    runs the convolution's own backward (the same kernels autograd runs for the plain ops)."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, add, geometry):
+        padding, stride, dilation, groups = geometry
+        args = (padding, stride, dilation, groups)
+        if add is None:
+            out = torch.ops.mkldnn._convolution_pointwise(x, weight, bias, *args, "relu", [], "")
+        else:
+            out = torch.ops.mkldnn._convolution_pointwise.binary(
+                x, add, weight, bias, *args, "add", None, "relu", [], ""
+            )
+        ctx.save_for_backward(x, weight, out)
+        ctx.geometry, ctx.has_bias, ctx.has_add = geometry, bias is not None, add is not None
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        x, weight, out = ctx.saved_tensors
+        padding, stride, dilation, groups = ctx.geometry
+        grad = torch.ops.aten.threshold_backward(grad.contiguous(memory_format=_layout(out)), out, 0)
+        needs = ctx.needs_input_grad
+        grad_x, grad_weight, grad_bias = torch.ops.aten.convolution_backward(
+            grad,
+            x,
+            weight,
+            [weight.shape[0]] if ctx.has_bias else None,
+            stride,
+            padding,
+            dilation,
+            False,
+            [0, 0],
+            groups,
+            [needs[0], needs[1], needs[2] and ctx.has_bias],
+        )
+        return grad_x, grad_weight, grad_bias, grad if ctx.has_add and needs[3] else None, None
 
 
 def conv_relu(
@@ -71,12 +115,8 @@ def conv_relu(
     x, weight = x.to(dtype), weight.to(dtype)
     bias = None if bias is None else bias.to(dtype)
     geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
-    unary = ("relu", [], "")
-    if add is None:
-        return torch.ops.mkldnn._convolution_pointwise(x, weight, bias, *geometry, *unary)
-    return torch.ops.mkldnn._convolution_pointwise.binary(
-        x, add.to(dtype), weight, bias, *geometry, "add", None, *unary
-    )
+    add = None if add is None else add.to(dtype)
+    return _ConvReLU.apply(x, weight, bias, add, geometry)
 
 
 def has_hooks(module: nn.Module) -> bool:
@@ -90,20 +130,74 @@ def has_hooks(module: nn.Module) -> bool:
     )
 
 
+def _single_conv(layer: nn.Module) -> tuple[nn.Conv2d, Tensor] | None:
+    """``(conv, weight)`` when ``layer`` computes one plain convolution: itself, or an adapter layer whose
+    adapters fold into the weight (``single_conv`` of :class:`~peft_motion.tuners.base.AdditiveTunerLayer`)."""
+    if type(layer) is nn.Conv2d:
+        return layer, layer.weight
+    single_conv = getattr(layer, "single_conv", None)
+    found = single_conv() if callable(single_conv) else None
+    return None if found is None or has_hooks(found[0]) else found
+
+
 def run_layers(layers: nn.Sequential, x: Tensor) -> Tensor:
-    """``layers(x)``; without gradients or hooks, each plain conv followed by a ReLU is one fused call and other
-    ReLUs run in place on the intermediate they follow (never on ``x`` itself)."""
-    if not _FUSION_ENABLED.get() or torch.is_grad_enabled() or any(has_hooks(module) for module in (layers, *layers)):
+    """``layers(x)``; without hooks, each conv followed by a ReLU (a plain one, or an adapter layer folding into one)
+    is one fused call, and without gradients other ReLUs run in place on the intermediate they follow (never on
+    ``x`` itself)."""
+    if not _FUSION_ENABLED.get() or any(has_hooks(module) for module in (layers, *layers)):
         return layers(x)
     layers, fresh, index = list(layers), False, 0
     while index < len(layers):
         layer = layers[index]
         followed_by_relu = index + 1 < len(layers) and type(layers[index + 1]) is nn.ReLU
-        if type(layer) is nn.Conv2d and followed_by_relu:
-            x, index = conv_relu(layer, x), index + 2
-        elif type(layer) is nn.ReLU and fresh:
+        conv = _single_conv(layer) if followed_by_relu else None
+        if conv is not None:
+            x, index = conv_relu(conv[0], x, conv[1], conv[0].bias), index + 2
+        elif type(layer) is nn.ReLU and fresh and not torch.is_grad_enabled():
             x, index = x.relu_(), index + 1
         else:
             x, index = layer(x), index + 1
         fresh = True
     return x
+
+
+def _layout(tensor: Tensor) -> torch.memory_format:
+    return torch.channels_last if is_channels_last(tensor) else torch.contiguous_format
+
+
+def _dot(a: Tensor, b: Tensor) -> Tensor:
+    """``(a * b).sum()`` in one pass where both share a dense layout."""
+    if a.is_contiguous() and b.is_contiguous():
+        return torch.dot(a.view(-1), b.view(-1))
+    if a.ndim == 4 and is_channels_last(a) and is_channels_last(b):
+        return torch.dot(a.permute(0, 2, 3, 1).reshape(-1), b.permute(0, 2, 3, 1).reshape(-1))
+    return (a * b).sum()
+
+
+class _BCEWithLogitsMean(torch.autograd.Function):
+    """``mean(softplus(x) - x * y)``, which is ``F.binary_cross_entropy_with_logits(x, y)``: one transcendental pass
+    forward (softplus) and one backward (sigmoid), where torch's composite takes several map-sized passes."""
+
+    @staticmethod
+    def forward(ctx, logits, targets):
+        ctx.save_for_backward(logits, targets)
+        return (F.softplus(logits).sum() - _dot(logits, targets)) / logits.numel()
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        logits, targets = ctx.saved_tensors
+        return torch.sigmoid(logits).sub_(targets).mul_(grad / logits.numel()), None
+
+
+def bce_with_logits(logits: Tensor, targets: Tensor) -> Tensor:
+    """Mean binary cross-entropy of ``logits`` against ``targets`` (same shape and dtype), as
+    ``F.binary_cross_entropy_with_logits`` with its defaults, in fewer passes over the maps."""
+    if logits.shape != targets.shape or logits.dtype != targets.dtype:
+        raise ValueError(
+            f"bce_with_logits: logits {tuple(logits.shape)} {logits.dtype} and targets {tuple(targets.shape)} "
+            f"{targets.dtype} must have the same shape and dtype"
+        )
+    if not _FUSION_ENABLED.get():
+        return F.binary_cross_entropy_with_logits(logits, targets)
+    return _BCEWithLogitsMean.apply(logits, targets)

@@ -69,3 +69,46 @@ def crop_heatmaps(template: Tensor, xy: Tensor, height: int, width: int) -> Tens
     rows = rows.clamp_(0, size - 1)
     cols = cols.clamp_(0, size - 1)
     return template[rows[..., :, None], cols[..., None, :]]
+
+
+def support_box(template: Tensor) -> tuple[int, int, int, int] | None:
+    """``(top, left, bottom, right)`` (exclusive ends) of the non-zero part of ``template`` when its border is zero,
+    so that a crop (:func:`crop_heatmaps`) is zero except for a copy of that box; None otherwise (a distance
+    template, or a kernel that reaches the border)."""
+    border = torch.cat([template[0], template[-1], template[:, 0], template[:, -1]])
+    if (border != 0).any():
+        return None
+    rows, cols = torch.nonzero(template.any(dim=1)), torch.nonzero(template.any(dim=0))
+    if rows.numel() == 0:
+        return 0, 0, 0, 0
+    return int(rows[0]), int(cols[0]), int(rows[-1]) + 1, int(cols[-1]) + 1
+
+
+def paste_heatmaps(
+    template: Tensor, box: tuple[int, int, int, int], xy: Tensor, height: int, width: int, like: Tensor | None = None
+) -> Tensor:
+    """:func:`crop_heatmaps` of a template that is zero outside ``box`` (:func:`support_box`), built by pasting
+    that box into zero maps: the same values, without gathering every pixel of every map.
+
+    ``like`` (optional, shaped like the result) gives the memory format of the maps (channels_last logits)."""
+    if xy.shape[-1:] != (2,):
+        raise ValueError(f"paste_heatmaps: xy must have shape (..., 2), got {tuple(xy.shape)}")
+    if not torch.isfinite(xy).all():
+        raise ValueError("paste_heatmaps: xy contains NaN or inf coordinates")
+    lead, device = xy.shape[:-1], template.device
+    if like is not None and like.shape == (*lead, height, width):
+        maps = torch.zeros_like(like, dtype=template.dtype, device=device, memory_format=torch.preserve_format)
+    else:
+        maps = template.new_zeros(*lead, height, width)
+    top, left, bottom, right = box
+    if bottom == top or right == left or maps.numel() == 0:
+        return maps
+    centre = template.shape[0] // 2
+    pixel = torch.round(xy.detach().to(device=device, dtype=torch.float64)).long().reshape(-1, 2)
+    rows = pixel[:, 1:2] - centre + torch.arange(top, bottom, device=device)  # (N, h): map rows of the box
+    cols = pixel[:, 0:1] - centre + torch.arange(left, right, device=device)  # (N, w)
+    inside = ((rows >= 0) & (rows < height))[:, :, None] & ((cols >= 0) & (cols < width))[:, None, :]
+    point, box_row, box_col = torch.nonzero(inside, as_tuple=True)
+    index = (*torch.unravel_index(point, lead), rows[point, box_row], cols[point, box_col])
+    maps.index_put_(index, template[top:bottom, left:right][box_row, box_col])
+    return maps

@@ -19,8 +19,8 @@ from transformers.utils import ModelOutput
 
 from ...precision import autocast
 from .configuration_ynet import YNetConfig, YNetModConfig
-from .fused import conv_relu, has_hooks, is_channels_last, run_layers
-from .heatmaps import crop_heatmaps, distance_template, gaussian_template
+from .fused import bce_with_logits, conv_relu, has_hooks, is_channels_last, run_layers
+from .heatmaps import crop_heatmaps, distance_template, gaussian_template, paste_heatmaps, support_box
 from .sampling import sample_waypoints, softargmax
 
 
@@ -223,7 +223,7 @@ class YNetPreTrainedModel(PreTrainedModel):
 
     def __init__(self, config: YNetConfig):
         super().__init__(config)
-        self._templates: dict[tuple, Tensor] = {}
+        self._templates: dict[tuple, tuple[Tensor, tuple[int, int, int, int] | None]] = {}
         self.encoder = self._build_encoder(config)
         self.goal_decoder = YNetDecoder(config.encoder_channels, config.decoder_channels, config.pred_len)
         self.traj_decoder = YNetDecoder(
@@ -295,7 +295,8 @@ class YNetPreTrainedModel(PreTrainedModel):
 
     # ---- heatmaps --------------------------------------------------------------------------------------------
 
-    def _template(self, kind: str, like: Tensor) -> Tensor:
+    def _template(self, kind: str, like: Tensor) -> tuple[Tensor, tuple[int, int, int, int] | None]:
+        """The ``kind`` template on ``like``'s device and dtype, with its :func:`.heatmaps.support_box`."""
         cfg = self.config
         size = cfg.heatmap_template_size
         key = (kind, size, cfg.kernel_length, cfg.kernel_sigma, like.device, like.dtype)
@@ -305,16 +306,21 @@ class YNetPreTrainedModel(PreTrainedModel):
                 if kind == "distance"
                 else gaussian_template(size, cfg.kernel_length, cfg.kernel_sigma)
             )
-            self._templates[key] = template.to(device=like.device, dtype=like.dtype)
+            template = template.to(device=like.device, dtype=like.dtype)
+            self._templates[key] = template, support_box(template)
         return self._templates[key]
 
     def distance_maps(self, xy: Tensor, like: Tensor) -> Tensor:
         """Distance maps ``(..., H, W)`` of positions ``xy (..., 2)`` on the grid of ``like (B, C, H, W)``."""
-        return crop_heatmaps(self._template("distance", like), xy, like.shape[-2], like.shape[-1])
+        return crop_heatmaps(self._template("distance", like)[0], xy, like.shape[-2], like.shape[-1])
 
     def gaussian_maps(self, xy: Tensor, like: Tensor) -> Tensor:
-        """Sum-normalised Gaussian targets ``(..., H, W)`` of positions ``xy (..., 2)``."""
-        return crop_heatmaps(self._template("gaussian", like), xy, like.shape[-2], like.shape[-1])
+        """Sum-normalised Gaussian targets ``(..., H, W)`` of positions ``xy (..., 2)``, in the memory format of
+        ``like`` when it has their shape; the kernels are pasted into zero maps (:func:`.heatmaps.paste_heatmaps`)."""
+        template, box = self._template("gaussian", like)
+        if box is None:
+            return crop_heatmaps(template, xy, like.shape[-2], like.shape[-1])
+        return paste_heatmaps(template, box, xy, like.shape[-2], like.shape[-1], like=like)
 
     # ---- checks ----------------------------------------------------------------------------------------------
 
@@ -382,10 +388,7 @@ class YNetPreTrainedModel(PreTrainedModel):
         traj_logits = self.decode_trajectories(features, future[:, self.config.waypoints])
         goal_logits, traj_logits = goal_logits.float(), traj_logits.float()
         targets = self.gaussian_maps(future, goal_logits)
-        loss = (
-            F.binary_cross_entropy_with_logits(goal_logits, targets)
-            + F.binary_cross_entropy_with_logits(traj_logits, targets)
-        ) * self.config.loss_scale
+        loss = (bce_with_logits(goal_logits, targets) + bce_with_logits(traj_logits, targets)) * self.config.loss_scale
         return YNetOutput(loss=loss, goal_logits=goal_logits, traj_logits=traj_logits)
 
     @torch.no_grad()
