@@ -35,10 +35,12 @@ VARIANTS = ("fp32", "bf16", "bf16 plain")  # "bf16 plain": bf16 inside plain_ops
 MODELS = {"ynet": (YNet, YNetConfig, ["encoder"]), "ynet_mod": (YNetMod, YNetModConfig, ["agent"])}
 
 
-def matmul_peak(size: int, dtype: torch.dtype, repeats: int = 5) -> float:
-    """Best GFLOP/s of a ``size x size`` matmul in ``dtype``."""
+def matmul_peak(size: int, dtype: torch.dtype, repeats: int = 20) -> float:
+    """Best GFLOP/s of a ``size x size`` matmul in ``dtype`` (best of ``repeats`` after three warm-up calls: on a
+    shared machine a few calls can all be slowed, and the peak is the denominator of every share)."""
     a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
-    a @ b
+    for _ in range(3):
+        a @ b
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
