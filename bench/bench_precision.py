@@ -5,14 +5,15 @@ scene, the package's ``peft_motion.precision.autocast`` around the forward) is t
 alternately, so both see the same machine state, and in ``bf16`` once more with the fused ops turned off
 (``plain_ops``: the conv + ReLU and BCE fusions of ``peft_motion/models/ynet/fused.py``); the report gives seconds
 per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16 (``fused x``), the step's FLOPs (``torch.utils.flop_counter``, counted once per case) as achieved
-GFLOP/s, and that as a fraction of the matmul peak of the same precision, measured first in the same run
-(``--gemm`` square matrices). ``128x128`` is the TrajNet pretraining crop; ``256x256`` and ``416x512`` (a whole SDD
+GFLOP/s, and that as a fraction of the matmul peak of the same precision (``--gemm`` square matrices), measured at
+the start and again in every round of every case: the table is printed at the end, against the best peak of the
+whole run, so that a moment when the shared machine was slow cannot inflate the shares. ``128x128`` is the TrajNet pretraining crop; ``256x256`` and ``416x512`` (a whole SDD
 scene at resize 0.25) the adaptation canvases.
 
     python bench/bench_precision.py [--models ynet ynet_mod] [--methods full mosa] [--sizes 128x128 256x256 416x512]
         [--layouts channels_last] [--batch 10] [--repeats 3] [--threads N] [--gemm 2048]
 
-Wall-clock medians after one warm-up step; run it on a quiet machine.
+Wall-clock medians after one warm-up step; run it on a quiet machine. Each case prints a progress line to stderr.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import statistics
+import sys
 import time
 
 import torch
@@ -35,11 +37,10 @@ VARIANTS = ("fp32", "bf16", "bf16 plain")  # "bf16 plain": bf16 inside plain_ops
 MODELS = {"ynet": (YNet, YNetConfig, ["encoder"]), "ynet_mod": (YNetMod, YNetModConfig, ["agent"])}
 
 
-def matmul_peak(size: int, dtype: torch.dtype, repeats: int = 20) -> float:
-    """Best GFLOP/s of a ``size x size`` matmul in ``dtype`` (best of ``repeats`` after three warm-up calls: on a
-    shared machine a few calls can all be slowed, and the peak is the denominator of every share)."""
+def matmul_peak(size: int, dtype: torch.dtype, repeats: int = 20, warmup: int = 3) -> float:
+    """Best GFLOP/s of a ``size x size`` matmul in ``dtype``, over ``repeats`` calls after ``warmup`` ones."""
     a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
-    for _ in range(3):
+    for _ in range(warmup):
         a @ b
     best = float("inf")
     for _ in range(repeats):
@@ -79,7 +80,9 @@ def step(model, optimizer, batch, variant: str) -> None:
     optimizer.step()
 
 
-def time_case(model_name, method, height, width, layout, batch_size, repeats) -> dict:
+def time_case(model_name, method, height, width, layout, batch_size, repeats, peak: dict, gemm: int) -> dict:
+    """Median seconds per step of each variant, and the step's FLOPs; raises ``peak`` (GFLOP/s per precision) to
+    the best matmul rate seen in the rounds."""
     model, optimizer = build(model_name, method, layout)
     batch = make_batch(model.config, batch_size, height, width)
     with FlopCounterMode(display=False) as counter:
@@ -93,6 +96,8 @@ def time_case(model_name, method, height, width, layout, batch_size, repeats) ->
             start = time.perf_counter()
             step(model, optimizer, batch, variant)
             times[variant].append(time.perf_counter() - start)
+        for precision, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
+            peak[precision] = max(peak[precision], matmul_peak(gemm, dtype, repeats=3, warmup=1))
     return {"flops": flops, **{v: statistics.median(t) for v, t in times.items()}}
 
 
@@ -111,28 +116,33 @@ def main(argv=None) -> None:
         torch.set_num_threads(args.threads)
     print(f"threads {torch.get_num_threads()}, native bf16: {native_bf16('cpu')}")
     peak = {"fp32": matmul_peak(args.gemm, torch.float32), "bf16": matmul_peak(args.gemm, torch.bfloat16)}
-    print(f"matmul peak ({args.gemm}^2): fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s")
-    header = (
-        f"{'model':<9}{'method':<7}{'canvas':<9}{'layout':<15}{'GFLOP':>7}"
-        f"{'fp32 s':>9}{'bf16 s':>9}{'fp32 /s':>9}{'bf16 /s':>9}{'bf16 x':>8}{'fp32 %pk':>10}{'bf16 %pk':>10}"
-        f"{'plain s':>9}{'fused x':>9}"
+    print(
+        f"matmul peak at the start ({args.gemm}^2): fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s"
     )
-    print(header)
+    rows = []
     for model_name in args.models:
         for method in args.methods:
             for size in args.sizes:
                 height, width = (int(v) for v in size.split("x"))
                 for layout in args.layouts:
-                    r = time_case(model_name, method, height, width, layout, args.batch, args.repeats)
-                    gflop = r["flops"] / 1e9
-                    print(
-                        f"{model_name:<9}{method:<7}{size:<9}{layout:<15}{gflop:>7.0f}"
-                        f"{r['fp32']:>9.3f}{r['bf16']:>9.3f}{args.batch / r['fp32']:>9.2f}{args.batch / r['bf16']:>9.2f}"
-                        f"{r['fp32'] / r['bf16']:>8.2f}{100 * gflop / r['fp32'] / peak['fp32']:>9.1f}%"
-                        f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%"
-                        f"{r['bf16 plain']:>9.3f}{r['bf16 plain'] / r['bf16']:>9.2f}",
-                        flush=True,
-                    )
+                    r = time_case(model_name, method, height, width, layout, args.batch, args.repeats, peak, args.gemm)
+                    rows.append((model_name, method, size, layout, r))
+                    print(f"measured {model_name} {method} {size} {layout}", file=sys.stderr, flush=True)
+    print(f"matmul peak, best over the run: fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s")
+    print(
+        f"{'model':<9}{'method':<7}{'canvas':<9}{'layout':<15}{'GFLOP':>7}"
+        f"{'fp32 s':>9}{'bf16 s':>9}{'fp32 /s':>9}{'bf16 /s':>9}{'bf16 x':>8}{'fp32 %pk':>10}{'bf16 %pk':>10}"
+        f"{'plain s':>9}{'fused x':>9}"
+    )
+    for model_name, method, size, layout, r in rows:
+        gflop = r["flops"] / 1e9
+        print(
+            f"{model_name:<9}{method:<7}{size:<9}{layout:<15}{gflop:>7.0f}"
+            f"{r['fp32']:>9.3f}{r['bf16']:>9.3f}{args.batch / r['fp32']:>9.2f}{args.batch / r['bf16']:>9.2f}"
+            f"{r['fp32'] / r['bf16']:>8.2f}{100 * gflop / r['fp32'] / peak['fp32']:>9.1f}%"
+            f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%"
+            f"{r['bf16 plain']:>9.3f}{r['bf16 plain'] / r['bf16']:>9.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -95,7 +95,8 @@ def test_bench_precision_reports_fp32_and_bf16_with_the_matmul_peak():
     out = run_bench(
         "bench_precision.py", "--sizes", "32x32", "--batch", "1", "--repeats", "1", "--gemm", "128", "--threads", "1"
     )
-    assert re.search(r"matmul peak \(128\^2\): fp32 \d+ GFLOP/s, bf16 \d+ GFLOP/s", out)
+    assert re.search(r"matmul peak at the start \(128\^2\): fp32 \d+ GFLOP/s, bf16 \d+ GFLOP/s", out)
+    assert re.search(r"matmul peak, best over the run: fp32 \d+ GFLOP/s, bf16 \d+ GFLOP/s", out)
     rows = [row.split() for row in out.splitlines() if row.startswith(("ynet ", "ynet_mod "))]
     assert [(row[0], row[1]) for row in rows] == [
         ("ynet", "full"),
