@@ -318,3 +318,19 @@ def test_a_forward_hook_is_honoured_without_gradients():
     with torch.no_grad():
         model.predict(batch["scene"], batch["observed_maps"], num_goals=2)
     assert seen.count("encoder") == 1 and seen.count("decoder") == 2
+
+
+@needs_onednn
+def test_double_backward_needs_plain_ops():
+    conv = nn.Conv2d(3, 4, 3, padding=1)
+    x = torch.randn(1, 3, 8, 8, requires_grad=True)
+
+    def gradient_penalty():
+        (grad,) = torch.autograd.grad(conv_relu(conv, x).square().sum(), x, create_graph=True)
+        grad.square().sum().backward()
+
+    with pytest.raises(RuntimeError, match="once_differentiable|double backward|twice"):
+        gradient_penalty()
+    with plain_ops():
+        gradient_penalty()
+    assert conv.weight.grad is not None
