@@ -1,4 +1,4 @@
-"""Fused ops on CPU: conv + (add) + ReLU in one oneDNN call, and a BCE-with-logits in two passes.
+"""Fused CPU ops: conv + (add) + ReLU as one oneDNN call; a BCE-with-logits with one transcendental pass each way.
 
 Map-sized elementwise passes, not the convolutions, are much of Y-Net's cost at whole-scene canvases: the ReLUs,
 the skip-cache sums of a trajectory decode (``bench/bench_inference.py``), and in a training step the loss
@@ -62,13 +62,11 @@ class _ConvReLU(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, weight, bias, add, geometry):
-        padding, stride, dilation, groups = geometry
-        args = (padding, stride, dilation, groups)
         if add is None:
-            out = torch.ops.mkldnn._convolution_pointwise(x, weight, bias, *args, "relu", [], "")
+            out = torch.ops.mkldnn._convolution_pointwise(x, weight, bias, *geometry, "relu", [], "")
         else:
             out = torch.ops.mkldnn._convolution_pointwise.binary(
-                x, add, weight, bias, *args, "add", None, "relu", [], ""
+                x, add, weight, bias, *geometry, "add", None, "relu", [], ""
             )
         ctx.save_for_backward(x, weight, out)
         ctx.geometry, ctx.has_bias, ctx.has_add = geometry, bias is not None, add is not None
