@@ -253,14 +253,19 @@ def test_fused_bce_matches_torch_in_value_and_gradient(layout):
     torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-7)
 
 
-def test_fused_bce_checks_its_inputs_and_steps_aside_inside_plain_ops(monkeypatch):
+def test_fused_bce_checks_its_inputs_and_steps_aside_where_it_must(monkeypatch):
     with pytest.raises(ValueError, match=r"same shape and dtype"):
         bce_with_logits(torch.zeros(2, 3), torch.zeros(2, 4))
     with pytest.raises(ValueError, match=r"same shape and dtype"):
         bce_with_logits(torch.zeros(2, 3), torch.zeros(2, 3, dtype=torch.float64))
-    monkeypatch.setattr(fused._BCEWithLogitsMean, "apply", lambda *args: pytest.fail("fused BCE inside plain_ops"))
+    monkeypatch.setattr(
+        fused._BCEWithLogitsMean, "apply", lambda *args: pytest.fail("fused BCE where it must not run")
+    )
     with plain_ops():
         assert torch.isclose(bce_with_logits(torch.zeros(2, 3), torch.ones(2, 3)), torch.log(torch.tensor(2.0)))
+    targets = torch.full((2, 3), 0.25, requires_grad=True)  # soft targets that are trained: torch's BCE
+    bce_with_logits(torch.ones(2, 3), targets).backward()
+    torch.testing.assert_close(targets.grad, torch.full((2, 3), -1 / 6))
 
 
 @pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])

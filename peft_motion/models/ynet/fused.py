@@ -196,6 +196,6 @@ def bce_with_logits(logits: Tensor, targets: Tensor) -> Tensor:
             f"bce_with_logits: logits {tuple(logits.shape)} {logits.dtype} and targets {tuple(targets.shape)} "
             f"{targets.dtype} must have the same shape and dtype"
         )
-    if not _FUSION_ENABLED.get():
+    if not _FUSION_ENABLED.get() or targets.requires_grad:  # the fused backward gives no gradient to the targets
         return F.binary_cross_entropy_with_logits(logits, targets)
     return _BCEWithLogitsMean.apply(logits, targets)
