@@ -3,12 +3,13 @@
 For every (model, method, canvas, layout) case, a training step (forward + backward + Adam, batch 10 agents of one
 scene, the package's ``peft_motion.precision.autocast`` around the forward) is timed in ``fp32`` and ``bf16``
 alternately, so both see the same machine state, and in ``bf16`` once more with the fused ops turned off
-(``plain_ops``: the conv + ReLU and BCE fusions of ``peft_motion/models/ynet/fused.py``); the report gives seconds
-per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16 (``fused x``), the step's FLOPs (``torch.utils.flop_counter``, counted once per case) as achieved
-GFLOP/s, and that as a fraction of the matmul peak of the same precision (``--gemm`` square matrices), measured at
-the start and again in every round of every case: the table is printed at the end, against the best peak of the
-whole run, so that a moment when the shared machine was slow cannot inflate the shares. ``128x128`` is the TrajNet pretraining crop; ``256x256`` and ``416x512`` (a whole SDD
-scene at resize 0.25) the adaptation canvases.
+(``plain_ops``: the conv + ReLU and BCE fusions of ``peft_motion/models/ynet/fused.py``). The report gives seconds
+per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16 (``fused x``), the step's
+FLOPs (``torch.utils.flop_counter``, counted once per case) as achieved GFLOP/s, and that as a fraction of the
+matmul peak of the same precision (``--gemm`` square matrices). The peak is measured at the start and again in every
+round of every case, and the table is printed at the end against the best peak of the whole run, so that a moment
+when the shared machine was slow cannot inflate the shares. ``128x128`` is the TrajNet pretraining crop;
+``256x256`` and ``416x512`` (a whole SDD scene at resize 0.25) the adaptation canvases.
 
     python bench/bench_precision.py [--models ynet ynet_mod] [--methods full mosa] [--sizes 128x128 256x256 416x512]
         [--layouts channels_last] [--batch 10] [--repeats 3] [--threads N] [--gemm 2048]

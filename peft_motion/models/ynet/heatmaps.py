@@ -42,6 +42,15 @@ def gaussian_template(size: int, kernel_length: int = 31, sigma: float = 4.0) ->
     return template
 
 
+def _rounded_pixels(caller: str, xy: Tensor, device: torch.device) -> Tensor:
+    """``round(xy)`` as integer pixels on ``device``, after checking that ``xy`` is ``(..., 2)`` and finite."""
+    if xy.shape[-1:] != (2,):
+        raise ValueError(f"{caller}: xy must have shape (..., 2), got {tuple(xy.shape)}")
+    if not torch.isfinite(xy).all():
+        raise ValueError(f"{caller}: xy contains NaN or inf coordinates")
+    return torch.round(xy.detach().to(device=device, dtype=torch.float64)).long()
+
+
 def crop_heatmaps(template: Tensor, xy: Tensor, height: int, width: int) -> Tensor:
     """Crop ``height x width`` windows of ``template`` so that its centre lands on ``round(xy)``.
 
@@ -57,13 +66,9 @@ def crop_heatmaps(template: Tensor, xy: Tensor, height: int, width: int) -> Tens
     """
     if template.ndim != 2 or template.shape[0] != template.shape[1]:
         raise ValueError(f"crop_heatmaps: template must be square (S, S), got shape {tuple(template.shape)}")
-    if xy.shape[-1:] != (2,):
-        raise ValueError(f"crop_heatmaps: xy must have shape (..., 2), got {tuple(xy.shape)}")
-    if not torch.isfinite(xy).all():
-        raise ValueError("crop_heatmaps: xy contains NaN or inf coordinates")
+    pixel = _rounded_pixels("crop_heatmaps", xy, template.device)
     size = template.shape[0]
     centre = size // 2
-    pixel = torch.round(xy.detach().to(device=template.device, dtype=torch.float64)).long()
     rows = centre - pixel[..., 1:2] + torch.arange(height, device=template.device)  # (..., H)
     cols = centre - pixel[..., 0:1] + torch.arange(width, device=template.device)  # (..., W)
     rows = rows.clamp_(0, size - 1)
@@ -91,11 +96,8 @@ def paste_heatmaps(
     that box into zero maps: the same values, without gathering every pixel of every map.
 
     ``like`` (optional, shaped like the result) gives the memory format of the maps (channels_last logits)."""
-    if xy.shape[-1:] != (2,):
-        raise ValueError(f"paste_heatmaps: xy must have shape (..., 2), got {tuple(xy.shape)}")
-    if not torch.isfinite(xy).all():
-        raise ValueError("paste_heatmaps: xy contains NaN or inf coordinates")
     lead, device = xy.shape[:-1], template.device
+    pixel = _rounded_pixels("paste_heatmaps", xy, device).reshape(-1, 2)
     if like is not None and like.shape == (*lead, height, width):
         maps = torch.zeros_like(like, dtype=template.dtype, device=device, memory_format=torch.preserve_format)
     else:
@@ -104,7 +106,6 @@ def paste_heatmaps(
     if bottom == top or right == left or maps.numel() == 0:
         return maps
     centre = template.shape[0] // 2
-    pixel = torch.round(xy.detach().to(device=device, dtype=torch.float64)).long().reshape(-1, 2)
     rows = pixel[:, 1:2] - centre + torch.arange(top, bottom, device=device)  # (N, h): map rows of the box
     cols = pixel[:, 0:1] - centre + torch.arange(left, right, device=device)  # (N, w)
     inside = ((rows >= 0) & (rows < height))[:, :, None] & ((cols >= 0) & (cols < width))[:, None, :]
