@@ -14,10 +14,12 @@ The MoSA step's targets: at most 0.80x the full fine-tuning step, and at most 0.
 
 Each round times every variant once, in a shuffled order, so that load drift hits all of them alike; the report
 gives best-of and median ratios. On CPU the clock is the process's CPU time (with ``--threads 1`` that is the work
-done, nearly independent of other load on a shared machine); on CUDA it is wall time after synchronising.
+done, nearly independent of other load on a shared machine); on CUDA it is wall time after synchronising. Everything
+runs inside ``peft_motion.memory.keep_freed_memory``, as ``MotionTrainer`` trains; ``--malloc glibc`` keeps glibc's
+defaults instead.
 
     python bench/bench_adapters.py [--batch 10] [--size 256 | HxW] [--repeats 5] [--infer-repeats 15] [--device cpu]
-        [--threads N] [--layouts contiguous channels_last] [--precisions fp32 bf16]
+        [--threads N] [--layouts contiguous channels_last] [--precisions fp32 bf16] [--malloc kept|glibc]
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import torch
 from peft import get_peft_model
 
 from peft_motion import MoSAConfig, YNet, YNetConfig
+from peft_motion.memory import keep_freed_memory
 from peft_motion.precision import autocast
 
 
@@ -196,6 +199,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--layouts", nargs="+", choices=sorted(LAYOUTS), default=list(LAYOUTS))
     parser.add_argument("--precisions", nargs="+", choices=("fp32", "bf16"), default=["fp32", "bf16"])
+    parser.add_argument("--malloc", choices=("kept", "glibc"), default="kept", help="keep_freed_memory, or not")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -207,12 +211,13 @@ def main() -> None:
     print(
         f"device={device} clock={'process CPU time' if device.type == 'cpu' else 'wall'} "
         f"threads={torch.get_num_threads()} batch={args.batch} size={args.size[0]}x{args.size[1]} "
-        f"repeats={args.repeats}/{args.infer_repeats}"
+        f"repeats={args.repeats}/{args.infer_repeats} malloc={args.malloc}"
     )
-    for layout in args.layouts:
-        for precision in args.precisions:
-            compare(base, layout, precision, batch, args, device)
-    forms = conv_forms(config, args.batch, args.size, args.rank, args.infer_repeats, device)
+    with keep_freed_memory(args.malloc == "kept"):
+        for layout in args.layouts:
+            for precision in args.precisions:
+                compare(base, layout, precision, batch, args, device)
+        forms = conv_forms(config, args.batch, args.size, args.rank, args.infer_repeats, device)
     print("-- one adapted conv")
     report("conv(W+dW) vs two convs", "folded", "two_convs", forms, 1.0)
 

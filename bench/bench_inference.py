@@ -7,10 +7,12 @@ level, the part of the first conv that sees only them) and runs the convolutions
 package's CPU autocast), with the sums and ReLUs as fused post-ops of the convolutions (``predict <precision>``)
 and without (``plain ops``, :func:`peft_motion.models.ynet.fused.plain_ops`).
 Rows: seconds per call (median of ``--repeats`` after one warm-up each, variants interleaved) and the speed-up
-over the baseline (target: bf16 ``predict`` at least 2.5x faster).
+over the baseline (target: bf16 ``predict`` at least 2.5x faster). Everything runs inside
+``peft_motion.memory.keep_freed_memory``, as ``MotionTrainer.predict`` does; ``--malloc glibc`` keeps glibc's
+defaults instead.
 
     python bench/bench_inference.py [--size 416x512] [--batch 10] [--goals 20] [--ttst] [--repeats 3]
-        [--precisions fp32 bf16] [--layout channels_last] [--threads N]
+        [--precisions fp32 bf16] [--layout channels_last] [--threads N] [--malloc kept|glibc]
 
 Wall-clock medians; run it on a quiet machine.
 """
@@ -25,6 +27,7 @@ import time
 import torch
 
 from peft_motion import YNet, YNetConfig
+from peft_motion.memory import keep_freed_memory
 from peft_motion.models.ynet.fused import plain_ops
 from peft_motion.models.ynet.sampling import sample_waypoints, softargmax
 
@@ -52,6 +55,7 @@ def main() -> None:
     parser.add_argument("--precisions", nargs="+", choices=("fp32", "bf16"), default=["fp32", "bf16"])
     parser.add_argument("--layout", choices=("contiguous", "channels_last"), default="channels_last")
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--malloc", choices=("kept", "glibc"), default="kept", help="keep_freed_memory, or not")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -80,17 +84,18 @@ def main() -> None:
             with contextlib.nullcontext() if fused else plain_ops():
                 model.predict(scene, observed_maps, num_goals=args.goals, generator=generator, precision=precision)
 
-    for name in variants:  # warm-up
-        run(name)
     times = {name: [] for name in variants}
-    for _ in range(args.repeats):
-        for name in variants:
-            start = time.perf_counter()
+    with keep_freed_memory(args.malloc == "kept"):
+        for name in variants:  # warm-up
             run(name)
-            times[name].append(time.perf_counter() - start)
+        for _ in range(args.repeats):
+            for name in variants:
+                start = time.perf_counter()
+                run(name)
+                times[name].append(time.perf_counter() - start)
     print(
         f"threads {torch.get_num_threads()}, {args.layout}, canvas {height}x{width}, batch {args.batch}, "
-        f"{args.goals} goals{' (TTST)' if args.ttst else ''}, {args.repeats} repeats"
+        f"{args.goals} goals{' (TTST)' if args.ttst else ''}, {args.repeats} repeats, malloc {args.malloc}"
     )
     baseline = statistics.median(times["per-goal fp32"])
     print(f"{'variant':<26} {'median s':>9} {'best s':>8} {'speed-up':>9}")

@@ -1,20 +1,27 @@
 """Training-step cost in fp32 and bf16 (CPU autocast on AMX) in one run, with the machine's matmul peak beside it.
 
 For every (model, method, canvas, layout) case, a training step (forward + backward + Adam, batch 10 agents of one
-scene, the package's ``peft_motion.precision.autocast`` around the forward) is timed in ``fp32`` and ``bf16``
-alternately, so both see the same machine state, and in ``bf16`` once more with the fused ops turned off
-(``plain_ops``: the conv + ReLU and BCE fusions of ``peft_motion/models/ynet/fused.py``). The report gives seconds
-per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16 (``fused x``), the step's
-FLOPs (``torch.utils.flop_counter``, counted once per case) as achieved GFLOP/s, and that as a fraction of the
-matmul peak of the same precision (``--gemm`` square matrices). The peak is measured at the start and again in every
-round of every case, and the table is printed at the end against the best peak of the whole run, so that a moment
-when the shared machine was slow cannot inflate the shares. ``128x128`` is the TrajNet pretraining crop;
-``256x256`` and ``416x512`` (a whole SDD scene at resize 0.25) the adaptation canvases.
+scene, the package's ``peft_motion.precision.autocast`` around the forward) is timed in four variants, in turn in
+every round so that all see the same machine state:
+
+- ``fp32`` and ``bf16``, inside ``peft_motion.memory.keep_freed_memory`` as ``MotionTrainer`` trains;
+- ``bf16 plain``: bf16 with the fused ops off (``plain_ops``: the conv + ReLU and BCE fusions of
+  ``peft_motion/models/ynet/fused.py``);
+- ``bf16 glibc``: bf16 with glibc's malloc defaults, each large tensor a fresh mmap. It is timed first in a round,
+  and one untimed fp32 step after it grows the kept heap back before the others.
+
+The report gives seconds per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16
+(``fused x``) and what the kept heap gives (``heap x``), the step's FLOPs (``torch.utils.flop_counter``, counted once
+per case) as achieved GFLOP/s, and that as a fraction of the matmul peak of the same precision (``--gemm`` square
+matrices). The peak is measured at the start and again in every round of every case, and the table is printed at the
+end against the best peak of the whole run, so that a moment when the shared machine was slow cannot inflate the
+shares. ``128x128`` is the TrajNet pretraining crop; ``256x256`` and ``416x512`` (a whole SDD scene at resize 0.25)
+the adaptation canvases.
 
     python bench/bench_precision.py [--models ynet ynet_mod] [--methods full mosa] [--sizes 128x128 256x256 416x512]
         [--layouts channels_last] [--batch 10] [--repeats 3] [--threads N] [--gemm 2048]
 
-Wall-clock medians after one warm-up step; run it on a quiet machine. Each case prints a progress line to stderr.
+Wall-clock medians after one warm-up round; run it on a quiet machine. Each case prints a progress line to stderr.
 """
 
 from __future__ import annotations
@@ -30,11 +37,13 @@ from peft import get_peft_model
 from torch.utils.flop_counter import FlopCounterMode
 
 from peft_motion import MoSAConfig, YNet, YNetConfig, YNetMod, YNetModConfig
+from peft_motion.memory import keep_freed_memory
 from peft_motion.models.ynet.fused import plain_ops
 from peft_motion.precision import autocast, native_bf16
 
 
-VARIANTS = ("fp32", "bf16", "bf16 plain")  # "bf16 plain": bf16 inside plain_ops()
+# "bf16 plain": bf16 inside plain_ops(); "bf16 glibc": bf16 outside keep_freed_memory(). The glibc one comes first.
+VARIANTS = ("bf16 glibc", "fp32", "bf16", "bf16 plain")
 MODELS = {"ynet": (YNet, YNetConfig, ["encoder"]), "ynet_mod": (YNetMod, YNetModConfig, ["agent"])}
 
 
@@ -89,14 +98,22 @@ def time_case(model_name, method, height, width, layout, batch_size, repeats, pe
     with FlopCounterMode(display=False) as counter:
         step(model, optimizer, batch, "fp32")
     flops = counter.get_total_flops()
-    for variant in VARIANTS:  # warm-up
-        step(model, optimizer, batch, variant)
     times = {variant: [] for variant in VARIANTS}
-    for _ in range(repeats):
-        for variant in VARIANTS:
-            start = time.perf_counter()
-            step(model, optimizer, batch, variant)
-            times[variant].append(time.perf_counter() - start)
+
+    def timed(variant: str) -> None:
+        start = time.perf_counter()
+        step(model, optimizer, batch, variant)
+        times[variant].append(time.perf_counter() - start)
+
+    for round_index in range(repeats + 1):  # the first round warms up
+        timed("bf16 glibc")
+        with keep_freed_memory():  # leaving it trims the heap: the next round's glibc step starts from the defaults
+            step(model, optimizer, batch, "fp32")  # untimed: the heap grows back to the largest step's
+            for variant in VARIANTS[1:]:
+                timed(variant)
+        if round_index == 0:
+            for seconds in times.values():
+                seconds.clear()
         for precision, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
             peak[precision] = max(peak[precision], matmul_peak(gemm, dtype, repeats=3, warmup=1))
     return {"flops": flops, **{v: statistics.median(t) for v, t in times.items()}}
@@ -133,7 +150,7 @@ def main(argv=None) -> None:
     print(
         f"{'model':<9}{'method':<7}{'canvas':<9}{'layout':<15}{'GFLOP':>7}"
         f"{'fp32 s':>9}{'bf16 s':>9}{'fp32 /s':>9}{'bf16 /s':>9}{'bf16 x':>8}{'fp32 %pk':>10}{'bf16 %pk':>10}"
-        f"{'plain s':>9}{'fused x':>9}"
+        f"{'plain s':>9}{'fused x':>9}{'glibc s':>9}{'heap x':>8}"
     )
     for model_name, method, size, layout, r in rows:
         gflop = r["flops"] / 1e9
@@ -143,6 +160,7 @@ def main(argv=None) -> None:
             f"{r['fp32'] / r['bf16']:>8.2f}{100 * gflop / r['fp32'] / peak['fp32']:>9.1f}%"
             f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%"
             f"{r['bf16 plain']:>9.3f}{r['bf16 plain'] / r['bf16']:>9.2f}"
+            f"{r['bf16 glibc']:>9.3f}{r['bf16 glibc'] / r['bf16']:>8.2f}"
         )
 
 

@@ -23,9 +23,9 @@ def run_bench(script: str, *args: str) -> str:
 def test_bench_adapters_reports_step_floor_and_inference_ratios_in_both_layouts_and_precisions():
     out = run_bench(
         "bench_adapters.py", "--size", "32x64", "--batch", "2", "--repeats", "1", "--infer-repeats", "1",
-        "--threads", "1",
+        "--threads", "1", "--malloc", "glibc",
     )  # fmt: skip
-    assert "size=32x64" in out
+    assert "size=32x64" in out and "malloc=glibc" in out
     for layout in ("contiguous", "channels_last"):
         for precision in ("fp32", "bf16"):
             section = out.split(f"-- layout {layout}, {precision}:")[1].split("--")[0]
@@ -61,7 +61,7 @@ def test_bench_inference_times_predict_against_per_goal_fp32_decoding():
     out = run_bench(
         "bench_inference.py", "--size", "32x64", "--batch", "2", "--goals", "3", "--repeats", "1", "--threads", "1"
     )
-    assert "canvas 32x64, batch 2, 3 goals" in out
+    assert "canvas 32x64, batch 2, 3 goals, 1 repeats, malloc kept" in out
     row = re.compile(r"^(per-goal fp32|predict \w+(?: plain ops)?) +([\d.]+) +([\d.]+) +([\d.]+)x$")
     rows = {m[1]: m.groups()[1:] for m in map(row.match, out.splitlines()) if m}
     assert list(rows) == [
@@ -104,8 +104,8 @@ def test_bench_precision_reports_fp32_and_bf16_with_the_matmul_peak():
         ("ynet_mod", "full"),
         ("ynet_mod", "mosa"),
     ]
-    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-3].endswith("%") for row in rows)
-    assert all(float(row[-2]) > 0 and float(row[-1]) > 0 for row in rows)  # bf16 with plain ops, its ratio
+    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-5].endswith("%") for row in rows)
+    assert all(float(value) > 0 for row in rows for value in row[-4:])  # bf16 plain ops, glibc malloc: s and ratio
 
 
 def test_bench_protocol_splits_an_adaptation_run_into_phases_for_each_validation_metric(tiny_experiment, monkeypatch):

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, TrainerCallback, TrainingArguments
 
+from peft_motion import memory
 from peft_motion.metrics import min_fde_k, topk_displacement_errors
 from peft_motion.precision import autocast, resolve_precision
 
@@ -189,6 +190,11 @@ class MotionTrainer(Trainer):
         precision: ``fp32``, ``bf16`` (the forward passes of training, evaluation and ``predict`` under a bfloat16
             autocast; loss, sampling and k-means stay float32) or ``auto``, the default (``bf16`` where the device
             computes it natively, e.g. a CPU with AMX; else ``fp32``). ``self.precision`` holds the resolved value.
+        keep_freed_memory: run ``train``, ``evaluate`` and ``predict`` inside
+            :func:`peft_motion.memory.keep_freed_memory` (default True): freed tensors stay in the heap for the next
+            step instead of going back to the system, and no step pays page faults for its large tensors again
+            (bf16 steps 1.16-1.48x faster on the 2-core AMX machine, ``bench/bench_precision.py``). The heap is
+            trimmed when the call returns. No effect off glibc or when the environment sets glibc's malloc options.
         *args, **kwargs: as ``transformers.Trainer``; the optimizer defaults to Adam (the paper's).
     """
 
@@ -205,6 +211,7 @@ class MotionTrainer(Trainer):
         lr_gamma: float = 0.1,
         channels_last: bool | None = None,
         precision: str = "auto",
+        keep_freed_memory: bool = True,
         batching: str = "random",
         validation_metric: str = "ade",
         **kwargs,
@@ -219,6 +226,7 @@ class MotionTrainer(Trainer):
             raise ValueError(f"num_samples and num_rounds must be >= 1, got {num_samples} and {num_rounds}")
         super().__init__(*args, **kwargs)
         self.precision = resolve_precision(precision, self.args.device.type)
+        self.keep_freed_memory = keep_freed_memory
         self.batching = batching
         self.validation_metric = validation_metric
         self._goals_only = False
@@ -289,14 +297,23 @@ class MotionTrainer(Trainer):
                 outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
         return (outputs.loss, outputs) if return_outputs else outputs.loss
 
+    def train(self, *args, **kwargs):
+        with memory.keep_freed_memory(self.keep_freed_memory):
+            return super().train(*args, **kwargs)
+
     def evaluate(self, eval_dataset=None, ignore_keys=None, metric_key_prefix: str = "eval"):
         """The Trainer's evaluation; with ``validation_metric="fde"`` the per-epoch validation (prefix ``eval``)
         samples goals only (no trajectory decoding) and reports ``min_fde_K`` alone."""
         self._goals_only = self.validation_metric == "fde" and metric_key_prefix == "eval"
         try:
-            return super().evaluate(eval_dataset, ignore_keys=ignore_keys, metric_key_prefix=metric_key_prefix)
+            with memory.keep_freed_memory(self.keep_freed_memory):
+                return super().evaluate(eval_dataset, ignore_keys=ignore_keys, metric_key_prefix=metric_key_prefix)
         finally:
             self._goals_only = False
+
+    def predict(self, *args, **kwargs):
+        with memory.keep_freed_memory(self.keep_freed_memory):
+            return super().predict(*args, **kwargs)
 
     def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
         """Loss only, or the sampled forecasts and their ground truth.

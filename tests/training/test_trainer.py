@@ -5,6 +5,7 @@ import pytest
 import torch
 from transformers import TrainerCallback
 
+from peft_motion import memory
 from peft_motion.training.experiment import new_model
 from peft_motion.training.trainer import (
     MotionTrainer,
@@ -24,6 +25,7 @@ def _trainer(
     callbacks=None,
     channels_last=None,
     precision="fp32",
+    keep_freed_memory=True,
     **arguments,
 ):
     args = motion_training_arguments(
@@ -47,6 +49,7 @@ def _trainer(
         callbacks=callbacks,
         channels_last=channels_last,
         precision=precision,
+        keep_freed_memory=keep_freed_memory,
     )
 
 
@@ -295,3 +298,30 @@ def test_fde_validation_samples_goals_only_and_selects_on_fde(tiny_setup, tmp_pa
 def test_validation_metric_is_checked():
     with pytest.raises(ValueError, match="validation_metric"):
         MotionTrainer(model=torch.nn.Linear(1, 1), validation_metric="mse")
+
+
+@pytest.mark.skipif(memory._glibc() is None, reason="keep_freed_memory acts on glibc's malloc only")
+@pytest.mark.parametrize("keep", [True, False])
+def test_train_evaluate_and_predict_keep_freed_memory_unless_told_not_to(tiny_setup, tmp_path, monkeypatch, keep):
+    config, data = tiny_setup
+    for name in (*memory._USER_SETTINGS, "GLIBC_TUNABLES"):
+        monkeypatch.delenv(name, raising=False)
+    seen = []
+
+    class Record(TrainerCallback):
+        def on_step_end(self, args, state, control, **kwargs):
+            seen.append(("step", memory.keeping_freed_memory()))
+
+        def on_evaluate(self, args, state, control, **kwargs):
+            seen.append(("evaluate", memory.keeping_freed_memory()))
+
+        def on_predict(self, args, state, control, **kwargs):
+            seen.append(("predict", memory.keeping_freed_memory()))
+
+    trainer = _trainer(config, data, tmp_path, epochs=1, callbacks=[Record()], keep_freed_memory=keep)
+    trainer.train()
+    trainer.evaluate()
+    trainer.predict(data.target_test)
+    assert {event for event, _ in seen} == {"step", "evaluate", "predict"}
+    assert all(active == keep for _, active in seen)
+    assert not memory.keeping_freed_memory()  # the heap is given back after each call
