@@ -37,6 +37,36 @@ def test_loss_is_scaled_bce_of_both_decoders_against_gaussian_targets(kind):
     assert torch.allclose(out.loss, expected)
 
 
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_decoder_extras_equal_concatenated_skip_features_with_their_gradients(kind, channels_last):
+    model = tiny_model(kind)
+    if channels_last:
+        model.to(memory_format=torch.channels_last)
+    batch = make_batch(model)
+    features = [f.detach().requires_grad_() for f in model.encode(batch["scene"], batch["observed_maps"])]
+    n_maps = len(model.config.waypoints)
+    extras = [torch.rand(f.shape[0], n_maps, *f.shape[2:]).requires_grad_() for f in features]
+
+    def run(use_extras: bool):
+        model.zero_grad()
+        if use_extras:
+            logits = model.traj_decoder(features, extras)
+        else:
+            logits = model.traj_decoder([torch.cat([f, e], dim=1) for f, e in zip(features, extras)])
+        logits.square().mean().backward()
+        grads = [t.grad.clone() for t in (*features, *extras)] + [
+            p.grad.clone() for p in model.traj_decoder.parameters()
+        ]
+        for t in (*features, *extras):
+            t.grad = None
+        return logits, grads
+
+    (logits, grads), (reference, reference_grads) = run(True), run(False)
+    torch.testing.assert_close(logits, reference, rtol=0, atol=0)
+    for grad, reference_grad in zip(grads, reference_grads):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-6)
+
+
 def test_loss_decreases_on_a_tiny_overfit(kind):
     model = tiny_model(kind, seed=1).train()
     batch = make_batch(model, batch=2, height=32, width=32, seed=1)

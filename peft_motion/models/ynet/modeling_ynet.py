@@ -126,12 +126,16 @@ class YNetDecoder(nn.Module):
         )
         self.predictor = nn.Conv2d(decoder_channels[-1], output_len, kernel_size=1, stride=1, padding=0)
 
-    def forward(self, features: list[Tensor]) -> Tensor:
+    def forward(self, features: list[Tensor], extras: list[Tensor] | None = None) -> Tensor:
+        """Logits from the encoder ``features`` (finest first); ``extras`` (the same levels), when given, are
+        appended to each skip feature, which is the same as passing ``[cat(f, e) for f, e in zip(features, extras)]``
+        without the copy of every feature map that those concatenations make."""
         features = features[::-1]
-        x = run_layers(self.center, features[0])
-        for skip, block, upsample_conv in zip(features[1:], self.decoder, self.upsample_conv):
+        extras = [()] * len(features) if extras is None else [(extra,) for extra in extras[::-1]]
+        x = run_layers(self.center, torch.cat([features[0], *extras[0]], dim=1) if extras[0] else features[0])
+        for skip, extra, block, upsample_conv in zip(features[1:], extras[1:], self.decoder, self.upsample_conv):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
-            x = torch.cat([upsample_conv(x), skip], dim=1)
+            x = torch.cat([upsample_conv(x), skip, *extra], dim=1)
             x = run_layers(block, x)
         return self.predictor(x)
 
@@ -372,7 +376,7 @@ class YNetPreTrainedModel(PreTrainedModel):
         pyramid = waypoint_pyramid(maps, len(features))
         if cache is not None:
             return self.traj_decoder.forward_cached(features, cache, pyramid)
-        return self.traj_decoder([torch.cat([f, m], dim=1) for f, m in zip(features, pyramid)])
+        return self.traj_decoder(features, pyramid)
 
     def forward(self, scene: Tensor, observed_maps: Tensor, future: Tensor | None = None) -> YNetOutput:
         """Goal logits; with ``future (B, pred_len, 2)`` also the teacher-forced trajectory logits and the loss
