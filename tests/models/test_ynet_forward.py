@@ -62,7 +62,7 @@ def test_decoder_extras_equal_concatenated_skip_features_with_their_gradients(ki
         return logits, grads
 
     (logits, grads), (reference, reference_grads) = run(True), run(False)
-    torch.testing.assert_close(logits, reference, rtol=0, atol=0)
+    torch.testing.assert_close(logits, reference, rtol=1e-5, atol=1e-6)  # channels_last: one conv per part
     for grad, reference_grad in zip(grads, reference_grads):
         torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-6)
 

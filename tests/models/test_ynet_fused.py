@@ -339,3 +339,92 @@ def test_double_backward_needs_plain_ops():
     with plain_ops():
         gradient_penalty()
     assert conv.weight.grad is not None
+
+
+def _count_cat_fusions(monkeypatch) -> list:
+    calls = []
+    monkeypatch.setattr(
+        fused._ConvCatReLU, "apply", lambda *a, _apply=fused._ConvCatReLU.apply: calls.append(1) or _apply(*a)
+    )
+    return calls
+
+
+def _with_gradients(out, tensors):
+    """``out`` and the gradients of a fixed random projection of it w.r.t. ``tensors``."""
+    projection = torch.randn(out.shape, generator=torch.Generator().manual_seed(3)).to(out.dtype)
+    return out, torch.autograd.grad((out * projection).sum(), tensors)
+
+
+@needs_onednn
+@pytest.mark.parametrize("widths", [(3, 4), (3, 4, 1), (1, 6, 2)])
+@pytest.mark.parametrize("with_bias", [False, True])
+def test_conv_cat_relu_matches_the_conv_of_the_concatenation_in_value_and_gradients(widths, with_bias, monkeypatch):
+    torch.manual_seed(0)
+    conv = nn.Conv2d(sum(widths), 5, 3, padding=1, bias=with_bias).to(memory_format=torch.channels_last)
+    parts = [torch.randn(2, w, 12, 10).to(memory_format=torch.channels_last).requires_grad_() for w in widths]
+    tensors = [conv.weight, *([conv.bias] if with_bias else []), *parts]
+    calls = _count_cat_fusions(monkeypatch)
+    out, grads = _with_gradients(fused.conv_cat_relu(conv, parts), tensors)
+    assert calls == [1]
+    reference, reference_grads = _with_gradients(F.relu(conv(torch.cat(parts, dim=1))), tensors)
+    torch.testing.assert_close(out, reference, rtol=1e-5, atol=1e-5)
+    for grad, reference_grad in zip(grads, reference_grads, strict=True):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-4)
+
+
+@needs_onednn
+def test_conv_cat_relu_under_bf16_autocast_gives_float32_gradients_within_bf16_rounding():
+    torch.manual_seed(0)
+    conv = nn.Conv2d(12, 8, 3, padding=1).to(memory_format=torch.channels_last)
+    parts = [torch.randn(2, w, 16, 16).to(memory_format=torch.channels_last).requires_grad_() for w in (8, 4)]
+    tensors = [conv.weight, conv.bias, *parts]
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out, grads = _with_gradients(fused.conv_cat_relu(conv, parts), tensors)
+        with plain_ops():
+            reference, reference_grads = _with_gradients(fused.conv_cat_relu(conv, parts), tensors)
+    assert out.dtype == torch.bfloat16 and [g.dtype for g in grads] == [torch.float32] * 4
+    torch.testing.assert_close(out.float(), reference.float(), rtol=2e-2, atol=5e-2)  # partial sums round to bf16
+    # A near-zero output may round to the other side of its ReLU: one such pixel moves a weight gradient by ~3 %.
+    for grad, reference_grad in zip(grads, reference_grads, strict=True):
+        assert (grad - reference_grad).norm() < 6e-2 * reference_grad.norm()
+
+
+@needs_onednn
+def test_conv_cat_relu_folds_a_mosa_layer_and_steps_aside_for_nchw_parts_and_hooks(monkeypatch):
+    torch.manual_seed(0)
+    model = get_peft_model(_Stack(), MoSAConfig(r=2, target_modules=["0"]))
+    adapters = [p for p in model.parameters() if p.requires_grad]
+    for parameter in adapters:
+        nn.init.normal_(parameter, std=0.1)
+    layer = model.base_model.model.layers[0]
+    parts = [torch.randn(2, w, 8, 8).to(memory_format=torch.channels_last) for w in (2, 1)]
+    calls = _count_cat_fusions(monkeypatch)
+    out, grads = _with_gradients(fused.conv_cat_relu(layer, parts), adapters)
+    assert calls == [1]
+    with plain_ops():
+        reference, reference_grads = _with_gradients(fused.conv_cat_relu(layer, parts), adapters)
+    torch.testing.assert_close(out, reference, rtol=1e-5, atol=1e-6)
+    for grad, reference_grad in zip(grads, reference_grads, strict=True):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-6)
+    assert calls == [1]  # not inside plain_ops
+    fused.conv_cat_relu(layer, [p.contiguous() for p in parts])  # NCHW parts: the concatenation
+    seen = []
+    layer.register_forward_hook(lambda *args: seen.append("hook"))
+    fused.conv_cat_relu(layer, parts)  # a hook: the layer is called on the concatenation
+    assert calls == [1] and seen == ["hook"]
+
+
+@needs_onednn
+@pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
+def test_a_channels_last_training_forward_runs_every_decoder_level_without_its_concatenation(kind, monkeypatch):
+    model = tiny_model(kind)
+    batch = make_batch(model, height=64, width=64)
+    calls = _count_cat_fusions(monkeypatch)
+    model(batch["scene"], batch["observed_maps"], batch["future"])
+    assert calls == []  # NCHW
+    model.to(memory_format=torch.channels_last)
+    with torch.no_grad():
+        model(batch["scene"], batch["observed_maps"], batch["future"])
+    assert calls == []  # no gradients: the measured inference path
+    model(batch["scene"], batch["observed_maps"], batch["future"])
+    assert len(calls) == len(model.goal_decoder.decoder) + len(model.traj_decoder.decoder)

@@ -4,7 +4,10 @@ Map-sized elementwise passes, not the convolutions, are much of Y-Net's cost at 
 the skip-cache sums of a trajectory decode (``bench/bench_inference.py``), and in a training step the loss
 (torch's BCE composite, about a sixth of a bf16 step at 256x256). oneDNN applies the ReLU and the sum as post-ops of
 the convolution (``torch.ops.mkldnn._convolution_pointwise``, the op torch's inductor emits for the same pattern);
-with gradients, :class:`_ConvReLU` keeps that forward and runs the convolution's own backward. Adapter layers whose
+with gradients, :class:`_ConvReLU` keeps that forward and runs the convolution's own backward. In training, a
+decoder level's first conv over ``cat(upsampled, skip[, maps])`` runs as one conv per part chained by the sum
+post-op (:func:`conv_cat_relu`), so the concatenation is never written; there, in bf16, each partial sum rounds to
+bfloat16 before the next is added. Adapter layers whose
 adapters fold into one convolution (MoSA ``kernel`` layout, parallel adapters) are fused the same way. Where the
 fused op cannot run or must not (not CPU, a conv that is not a plain ``nn.Conv2d``, forward hooks, a build without
 oneDNN, inside :func:`plain_ops`), the same result is computed with the usual ops. In fp32 both give the same
@@ -115,6 +118,66 @@ def conv_relu(
     geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
     add = None if add is None else add.to(dtype)
     return _ConvReLU.apply(x, weight, bias, add, geometry)
+
+
+class _ConvCatReLU(torch.autograd.Function):
+    """``relu(conv(cat(parts, dim=1)))`` without the concatenation: one convolution per part over its columns of the
+    kernel, chained by oneDNN's sum post-op, the ReLU on the last; backward runs each part's convolution backward."""
+
+    @staticmethod
+    def forward(ctx, weight, bias, geometry, *parts):
+        weights = [
+            w.contiguous(memory_format=torch.channels_last) for w in weight.split([p.shape[1] for p in parts], 1)
+        ]
+        out = torch.ops.mkldnn._convolution_pointwise(parts[-1], weights[-1], None, *geometry, "none", [], "")
+        for index in range(len(parts) - 2, -1, -1):
+            out = torch.ops.mkldnn._convolution_pointwise.binary(
+                parts[index], out, weights[index], bias if index == 0 else None, *geometry, "add", None,
+                "relu" if index == 0 else None, [], "",
+            )  # fmt: skip
+        ctx.save_for_backward(out, *parts, *weights)
+        ctx.geometry, ctx.has_bias, ctx.n_parts = geometry, bias is not None, len(parts)
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        out, *saved = ctx.saved_tensors
+        parts, weights = saved[: ctx.n_parts], saved[ctx.n_parts :]
+        padding, stride, dilation, groups = ctx.geometry
+        grad = torch.ops.aten.threshold_backward(grad.contiguous(memory_format=_layout(out)), out, 0)
+        needs_weight, needs_bias, needs_parts = (
+            ctx.needs_input_grad[0],
+            ctx.needs_input_grad[1],
+            ctx.needs_input_grad[3:],
+        )
+        grad_parts, grad_weights, grad_bias = [], [], None
+        for index, (part, weight) in enumerate(zip(parts, weights)):
+            with_bias = index == 0 and ctx.has_bias and needs_bias
+            grad_part, grad_weight, part_grad_bias = torch.ops.aten.convolution_backward(
+                grad, part, weight, [weight.shape[0]] if with_bias else None, stride, padding, dilation, False,
+                [0, 0], groups, [needs_parts[index], needs_weight, with_bias],
+            )  # fmt: skip
+            grad_parts.append(grad_part)
+            grad_weights.append(grad_weight)
+            grad_bias = part_grad_bias if with_bias else grad_bias
+        grad_weight = torch.cat(grad_weights, dim=1) if needs_weight else None
+        return grad_weight, grad_bias, None, *grad_parts
+
+
+def conv_cat_relu(conv: nn.Module, parts: list[Tensor]) -> Tensor:
+    """``relu(layer(cat(parts, dim=1)))`` for a conv (or an adapter layer folding into one, :func:`_single_conv`),
+    without materialising the concatenation where the fused ops can run (channels_last parts on CPU)."""
+    single = None if has_hooks(conv) else _single_conv(conv)
+    if single is None or len(parts) < 2 or not all(is_channels_last(p) or p.shape[1] == 1 for p in parts):
+        return F.relu(conv(torch.cat(parts, dim=1)))
+    conv, weight = single
+    if not _fusable(conv, max(parts, key=lambda part: part.shape[1]), with_add=True):
+        return F.relu(conv._conv_forward(torch.cat(parts, dim=1), weight, conv.bias))
+    dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else parts[0].dtype
+    bias = None if conv.bias is None else conv.bias.to(dtype)
+    geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
+    return _ConvCatReLU.apply(weight.to(dtype), bias, geometry, *(p.to(dtype) for p in parts))
 
 
 def has_hooks(module: nn.Module) -> bool:

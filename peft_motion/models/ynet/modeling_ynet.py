@@ -19,7 +19,7 @@ from transformers.utils import ModelOutput
 
 from ...precision import autocast
 from .configuration_ynet import YNetConfig, YNetModConfig
-from .fused import bce_with_logits, conv_relu, has_hooks, is_channels_last, run_layers
+from .fused import bce_with_logits, conv_cat_relu, conv_relu, has_hooks, is_channels_last, run_layers
 from .heatmaps import crop_heatmaps, distance_template, gaussian_template, paste_heatmaps, support_box
 from .sampling import sample_waypoints, softargmax
 
@@ -135,9 +135,17 @@ class YNetDecoder(nn.Module):
         x = run_layers(self.center, torch.cat([features[0], *extras[0]], dim=1) if extras[0] else features[0])
         for skip, extra, block, upsample_conv in zip(features[1:], extras[1:], self.decoder, self.upsample_conv):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
-            x = torch.cat([upsample_conv(x), skip, *extra], dim=1)
-            x = run_layers(block, x)
+            parts = [upsample_conv(x), skip, *extra]
+            if torch.is_grad_enabled() and self._starts_with_conv_relu(block):  # training; predict keeps its path
+                x = run_layers(block[2:], conv_cat_relu(block[0], parts))
+            else:
+                x = run_layers(block, torch.cat(parts, dim=1))
         return self.predictor(x)
+
+    @staticmethod
+    def _starts_with_conv_relu(block: nn.Sequential) -> bool:
+        """Whether ``block`` is conv, ReLU, ... with no hooks, so that :func:`conv_cat_relu` may run its first two."""
+        return len(block) > 2 and type(block[1]) is nn.ReLU and not any(has_hooks(m) for m in (block, *block))
 
     def _first_convs(self) -> list[nn.Module]:
         return [self.center[0]] + [block[0] for block in self.decoder]
