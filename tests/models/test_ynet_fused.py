@@ -407,7 +407,12 @@ def test_conv_cat_relu_folds_a_mosa_layer_and_steps_aside_for_nchw_parts_and_hoo
     for grad, reference_grad in zip(grads, reference_grads, strict=True):
         torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-6)
     assert calls == [1]  # not inside plain_ops
-    fused.conv_cat_relu(layer, [p.contiguous() for p in parts])  # NCHW parts: the concatenation
+    relu_calls = []
+    monkeypatch.setattr(
+        fused._ConvReLU, "apply", lambda *a, _apply=fused._ConvReLU.apply: relu_calls.append(1) or _apply(*a)
+    )
+    fused.conv_cat_relu(layer, [p.contiguous() for p in parts])  # NCHW parts: the concatenation, conv + ReLU fused
+    assert relu_calls == [1]
     seen = []
     layer.register_forward_hook(lambda *args: seen.append("hook"))
     fused.conv_cat_relu(layer, parts)  # a hook: the layer is called on the concatenation

@@ -169,11 +169,16 @@ def conv_cat_relu(conv: nn.Module, parts: list[Tensor]) -> Tensor:
     """``relu(layer(cat(parts, dim=1)))`` for a conv (or an adapter layer folding into one, :func:`_single_conv`),
     without materialising the concatenation where the fused ops can run (channels_last parts on CPU)."""
     single = None if has_hooks(conv) else _single_conv(conv)
-    if single is None or len(parts) < 2 or not all(is_channels_last(p) or p.shape[1] == 1 for p in parts):
+    if single is None:
         return F.relu(conv(torch.cat(parts, dim=1)))
     conv, weight = single
-    if not _fusable(conv, max(parts, key=lambda part: part.shape[1]), with_add=True):
-        return F.relu(conv._conv_forward(torch.cat(parts, dim=1), weight, conv.bias))
+    widest = max(parts, key=lambda part: part.shape[1])
+    if (
+        len(parts) < 2
+        or not _fusable(conv, widest, with_add=True)
+        or not all(is_channels_last(p) for p in parts if p.shape[1] > 1)
+    ):
+        return conv_relu(conv, torch.cat(parts, dim=1), weight, conv.bias)  # the conv + ReLU fusion alone
     dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else parts[0].dtype
     bias = None if conv.bias is None else conv.bias.to(dtype)
     geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
