@@ -4,7 +4,7 @@ glibc serves every request above its mmap threshold (32 MiB at most) with a fres
 ``free``. A Y-Net step allocates and frees dozens of such tensors (one 32-channel map of 10 agents at 256×256 is
 42 MB in bf16), so each step pays the kernel for zeroing every 4 KiB page of them again on first touch. On the
 2-core AMX machine a bf16 MoSA step at 256×256 took 1.01 s with glibc's defaults and 0.68 s with the heap kept
-(``bench/bench_precision.py``, column ``heap x``: 1.16-1.48x over its grid). Inside :func:`keep_freed_memory`
+(``bench/bench_precision.py``, column ``heap x``: 1.05-1.48x in two runs). Inside :func:`keep_freed_memory`
 large blocks come from the heap and freed ones stay there for the next step; on leaving the outermost one, glibc's
 defaults come back and the heap is trimmed, which returns the memory to the system. glibc's sliding mmap threshold
 stays where it was by then.

@@ -193,7 +193,7 @@ class MotionTrainer(Trainer):
         keep_freed_memory: run ``train``, ``evaluate`` and ``predict`` inside
             :func:`peft_motion.memory.keep_freed_memory` (default True): freed tensors stay in the heap for the next
             step instead of going back to the system, and no step pays page faults for its large tensors again
-            (bf16 steps 1.16-1.48x faster on the 2-core AMX machine, ``bench/bench_precision.py``). The heap is
+            (bf16 steps 1.05-1.48x faster on the 2-core AMX machine, ``bench/bench_precision.py``). The heap is
             trimmed when the call returns. No effect off glibc or when the environment sets glibc's malloc options.
         *args, **kwargs: as ``transformers.Trainer``; the optimizer defaults to Adam (the paper's).
     """
