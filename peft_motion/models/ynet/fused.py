@@ -112,12 +112,16 @@ def conv_relu(
     if not _fusable(conv, x, with_add=add is not None):
         out = conv._conv_forward(x, weight, bias)
         return F.relu(out if add is None else out + add.to(out.dtype))
-    dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else x.dtype
-    x, weight = x.to(dtype), weight.to(dtype)
-    bias = None if bias is None else bias.to(dtype)
-    geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
-    add = None if add is None else add.to(dtype)
+    (x, weight, bias, add), geometry = _fused_arguments(conv, x, x, weight, bias, add)
     return _ConvReLU.apply(x, weight, bias, add, geometry)
+
+
+def _fused_arguments(conv: nn.Conv2d, like: Tensor, *tensors: Tensor | None) -> tuple[list, tuple]:
+    """``tensors`` in the dtype the fused call computes in (autocast's, else ``like``'s; None stays None), and
+    ``conv``'s geometry as the oneDNN op takes it."""
+    dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else like.dtype
+    cast = [None if tensor is None else tensor.to(dtype) for tensor in tensors]
+    return cast, (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
 
 
 class _ConvCatReLU(torch.autograd.Function):
@@ -179,10 +183,8 @@ def conv_cat_relu(conv: nn.Module, parts: list[Tensor]) -> Tensor:
         or not all(is_channels_last(p) for p in parts if p.shape[1] > 1)
     ):
         return conv_relu(conv, torch.cat(parts, dim=1), weight, conv.bias)  # the conv + ReLU fusion alone
-    dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else parts[0].dtype
-    bias = None if conv.bias is None else conv.bias.to(dtype)
-    geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
-    return _ConvCatReLU.apply(weight.to(dtype), bias, geometry, *(p.to(dtype) for p in parts))
+    (weight, bias, *parts), geometry = _fused_arguments(conv, parts[0], weight, conv.bias, *parts)
+    return _ConvCatReLU.apply(weight, bias, geometry, *parts)
 
 
 def has_hooks(module: nn.Module) -> bool:
