@@ -162,10 +162,7 @@ def plot_learning_curve(points: Sequence[dict], prefix: str = "eval_min_"):
 
 
 def save_figure(figure, path: str | os.PathLike) -> Path:
-    """Write ``figure`` as PNG at ``path`` atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    figure.savefig(temporary, format="png")
-    os.replace(temporary, path)
-    return path
+    """Write ``figure`` as PNG at ``path`` atomically (:func:`peft_motion.data.cache.atomic_write`)."""
+    from peft_motion.data.cache import atomic_write
+
+    return atomic_write(path, lambda handle: figure.savefig(handle, format="png"))

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from peft_motion.data.cache import atomic_write
+
 
 __all__ = ["GENERALIZATION", "OWN_DOMAIN", "ResultsLog", "run_id", "summarize", "write_tables"]
 
@@ -34,10 +36,7 @@ def run_id(method: str, n_target: int, seed: int) -> str:
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_text(text)
-    os.replace(temporary, path)
+    atomic_write(path, lambda handle: handle.write(text.encode()))
 
 
 class ResultsLog:
