@@ -349,9 +349,10 @@ def _count_cat_fusions(monkeypatch) -> list:
     return calls
 
 
-def _with_gradients(out, tensors):
-    """``out`` and the gradients of a fixed random projection of it w.r.t. ``tensors``."""
+def _with_gradients(out, tensors, layout=torch.contiguous_format):
+    """``out`` and the gradients of a fixed random projection of it (stored in ``layout``) w.r.t. ``tensors``."""
     projection = torch.randn(out.shape, generator=torch.Generator().manual_seed(3)).to(out.dtype)
+    projection = projection.contiguous(memory_format=layout)
     return out, torch.autograd.grad((out * projection).sum(), tensors)
 
 
@@ -433,3 +434,38 @@ def test_a_channels_last_training_forward_runs_every_decoder_level_without_its_c
     assert calls == []  # no gradients: the measured inference path
     model(batch["scene"], batch["observed_maps"], batch["future"])
     assert len(calls) == len(model.goal_decoder.decoder) + len(model.traj_decoder.decoder)
+
+
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last])
+@pytest.mark.parametrize("batch_one", ["first", "second", "none"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_broadcast_cat_matches_the_cat_of_the_expanded_parts_in_value_and_gradients(layout, batch_one, dtype):
+    generator = torch.Generator().manual_seed(0)
+    batches = {"first": (1, 5), "second": (5, 1), "none": (5, 5)}[batch_one]
+    parts = [
+        torch.randn(b, c, 6, 7, generator=generator).to(dtype).to(memory_format=layout).requires_grad_()
+        for b, c in zip(batches, (3, 4))
+    ]
+    out, grads = _with_gradients(fused.broadcast_cat(parts, layout), parts, layout)  # gradients arrive in layout
+    expanded = torch.cat([part.expand(5, -1, -1, -1) for part in parts], dim=1)
+    reference, reference_grads = _with_gradients(expanded, parts, layout)
+    assert out.is_contiguous(memory_format=layout) and out.dtype == dtype
+    torch.testing.assert_close(out, reference, rtol=0, atol=0)
+    for part, grad, reference_grad in zip(parts, grads, reference_grads):
+        assert grad.shape == part.shape and grad.is_contiguous(memory_format=layout)
+        torch.testing.assert_close(grad, reference_grad)  # batch sums in another order: within rounding
+
+
+def test_broadcast_cat_promotes_dtypes_as_cat_does_and_is_plain_inside_plain_ops(monkeypatch):
+    scene, motion = torch.randn(1, 2, 4, 4, dtype=torch.bfloat16), torch.randn(3, 2, 4, 4)
+    out = fused.broadcast_cat([scene, motion], torch.channels_last)
+    assert out.dtype == torch.float32 and out.shape == (3, 4, 4, 4)
+    torch.testing.assert_close(out[:, :2], scene.float().expand(3, -1, -1, -1), rtol=0, atol=0)
+    calls = []
+    monkeypatch.setattr(fused._BroadcastCat, "apply", lambda *a: calls.append(1))
+    with plain_ops():
+        plain = fused.broadcast_cat([scene.float(), motion], torch.channels_last)
+    assert calls == [] and plain.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(plain, out, rtol=0, atol=0)
+    fused.broadcast_cat([scene, motion], torch.channels_last)
+    assert calls == [1]

@@ -1,22 +1,24 @@
 """Fused CPU ops: conv + (add) + ReLU as one oneDNN call; a BCE-with-logits with one transcendental pass each way.
 
-Map-sized elementwise passes, not the convolutions, are much of Y-Net's cost at whole-scene canvases: the ReLUs,
-the skip-cache sums of a trajectory decode (``bench/bench_inference.py``), and in a training step the loss
-(torch's BCE composite, about a sixth of a bf16 step at 256x256). oneDNN applies the ReLU and the sum as post-ops of
-the convolution (``torch.ops.mkldnn._convolution_pointwise``, the op torch's inductor emits for the same pattern);
-with gradients, :class:`_ConvReLU` keeps that forward and runs the convolution's own backward. In training, a
-decoder level's first conv over ``cat(upsampled, skip[, maps])`` runs as one conv per part chained by the sum
-post-op (:func:`conv_cat_relu`), so the concatenation is never written; there, in bf16, each partial sum rounds to
-bfloat16 before the next is added. Adapter layers whose
-adapters fold into one convolution (MoSA ``kernel`` layout, parallel adapters) are fused the same way. Where the
-fused op cannot run or must not (not CPU, a conv that is not a plain ``nn.Conv2d``, forward hooks, a build without
-oneDNN, inside :func:`plain_ops`), the same result is computed with the usual ops. In fp32 both give the same
-numbers to float rounding; in bf16 the fused sum adds before rounding to bfloat16 (on the real benchmark, top-20
-ADE moves by at most 0.003 px, FDE not at all). Double backward through a fused op is not supported.
+Map-sized elementwise passes, not the convolutions, are much of Y-Net's cost at whole-scene canvases: the ReLUs, the
+skip-cache sums of a trajectory decode (``bench/bench_inference.py``), and in a training step the loss (torch's BCE
+composite, about a sixth of a bf16 step at 256x256). oneDNN applies the ReLU and the sum as post-ops of the convolution
+(``torch.ops.mkldnn._convolution_pointwise``, the op torch's inductor emits for the same pattern); with gradients,
+:class:`_ConvReLU` keeps that forward and runs the convolution's own backward. In training, a decoder level's first conv
+over ``cat(upsampled, skip[, maps])`` runs as one conv per part chained by the sum post-op (:func:`conv_cat_relu`), so
+the concatenation is never written; there, in bf16, each partial sum rounds to bfloat16 before the next is added.
+Y-Net-Mod's per-level ``cat(scene, motion)`` is written once in the model's layout with dense part gradients
+(:func:`broadcast_cat`). Adapter layers whose adapters fold into one convolution (MoSA ``kernel`` layout, parallel
+adapters) are fused the same way. Where the fused op cannot run or must not (not CPU, a conv that is not a plain
+``nn.Conv2d``, forward hooks, a build without oneDNN, inside :func:`plain_ops`), the same result is computed with the
+usual ops. In fp32 both give the same numbers to float rounding; in bf16 the fused sum adds before rounding to bfloat16
+(on the real benchmark, top-20 ADE moves by at most 0.003 px, FDE not at all). Double backward through a fused op is not
+supported.
 """
 
 from __future__ import annotations
 
+import functools
 from contextlib import contextmanager
 from contextvars import ContextVar
 
@@ -185,6 +187,55 @@ def conv_cat_relu(conv: nn.Module, parts: list[Tensor]) -> Tensor:
         return conv_relu(conv, torch.cat(parts, dim=1), weight, conv.bias)  # the conv + ReLU fusion alone
     (weight, bias, *parts), geometry = _fused_arguments(conv, parts[0], weight, conv.bias, *parts)
     return _ConvCatReLU.apply(weight, bias, geometry, *parts)
+
+
+class _BroadcastCat(torch.autograd.Function):
+    """``cat(parts, dim=1)`` with each part broadcast over the batch, written once in ``layout``; backward gives
+    each part its gradient in that layout (summed over the batch where the part was broadcast)."""
+
+    @staticmethod
+    def forward(ctx, batch, layout, *parts):
+        channels = [part.shape[1] for part in parts]
+        out = torch.empty((batch, sum(channels), *parts[0].shape[2:]), dtype=parts[0].dtype, memory_format=layout)
+        for part, start, width in zip(parts, _starts(channels), channels):
+            out[:, start : start + width].copy_(part)
+        ctx.channels, ctx.layout = channels, layout
+        ctx.broadcast = [part.shape[0] != batch for part in parts]
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):
+        grads = []
+        for start, width, broadcast in zip(_starts(ctx.channels), ctx.channels, ctx.broadcast):
+            part = grad[:, start : start + width]
+            grads.append((_batch_sum(part) if broadcast else part).contiguous(memory_format=ctx.layout))
+        return None, None, *grads
+
+
+def _batch_sum(x: Tensor) -> Tensor:
+    """``x.sum(0, keepdim=True)``, summed in ``x``'s memory order: over a channels_last channel slice, torch's own
+    reduction is ~8x slower."""
+    if x.ndim == 4 and x.stride(1) == 1 and x.shape[1] > 1:  # channels innermost (a slice is not contiguous)
+        return x.permute(0, 2, 3, 1).sum(0, keepdim=True).permute(0, 3, 1, 2)
+    return x.sum(0, keepdim=True)
+
+
+def _starts(widths: list[int]) -> list[int]:
+    return [sum(widths[:i]) for i in range(len(widths))]
+
+
+def broadcast_cat(parts: list[Tensor], layout: torch.memory_format) -> Tensor:
+    """``torch.cat([p.expand(batch, ...) for p in parts], dim=1)`` in ``layout``, where ``batch`` is the largest
+    batch of ``parts`` (the others have batch 1: Y-Net-Mod's scene features beside each agent's motion features).
+
+    ``torch.cat`` of an expanded part returns NCHW, which then costs a copy to channels_last, and the gradients of
+    its parts are channel slices, which make autograd's sums with their other uses slow; here the output is written
+    once in ``layout`` and each part's gradient is dense. Inside :func:`plain_ops`, the plain ``cat``."""
+    batch = max(part.shape[0] for part in parts)
+    if not _FUSION_ENABLED.get():
+        return torch.cat([part.expand(batch, -1, -1, -1) for part in parts], dim=1).contiguous(memory_format=layout)
+    dtype = functools.reduce(torch.promote_types, (part.dtype for part in parts))  # as torch.cat promotes
+    return _BroadcastCat.apply(batch, layout, *(part.to(dtype) for part in parts))
 
 
 def has_hooks(module: nn.Module) -> bool:

@@ -19,7 +19,7 @@ from transformers.utils import ModelOutput
 
 from ...precision import autocast
 from .configuration_ynet import YNetConfig, YNetModConfig
-from .fused import bce_with_logits, conv_cat_relu, conv_relu, has_hooks, is_channels_last, run_layers
+from .fused import bce_with_logits, broadcast_cat, conv_cat_relu, conv_relu, has_hooks, is_channels_last, run_layers
 from .heatmaps import crop_heatmaps, distance_template, gaussian_template, paste_heatmaps, support_box
 from .sampling import sample_waypoints, softargmax
 
@@ -92,8 +92,7 @@ class YNetModEncoder(nn.Module):
         layout = torch.channels_last if is_channels_last(motion) else torch.contiguous_format
         for scene_stage, motion_stage in zip(self.scene_stages, self.motion_stages):
             scene, motion = run_layers(scene_stage, scene), run_layers(motion_stage, motion)
-            fused = torch.cat([scene.expand(motion.shape[0], -1, -1, -1), motion], dim=1)
-            features.append(fused.contiguous(memory_format=layout))  # an expanded input makes cat return NCHW
+            features.append(broadcast_cat([scene, motion], layout))
         x = features[-1]
         for stage in self.fusion_stages:
             x = run_layers(stage, x)
