@@ -13,7 +13,10 @@ every round so that all see the same machine state:
 The report gives seconds per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16
 (``fused x``) and what the kept heap gives (``heap x``), the step's FLOPs (``torch.utils.flop_counter``, counted once
 per case) as achieved GFLOP/s, and that as a fraction of the matmul peak of the same precision (``--gemm`` square
-matrices). The peak is measured at the start and again in every round of every case, and the table is printed at the
+matrices). One more bf16 step runs under a clock on every op: ``conv s`` is its time in convolutions (forward,
+backward, oneDNN's fused conv + post-ops), ``conv %`` that share of the median bf16 step, and ``ceil %pk`` the share
+of the bf16 peak the step would reach if nothing but its convolutions took time (oneDNN's kernels at these shapes
+bound it). The peak is measured at the start and again in every round of every case, and the table is printed at the
 end against the best peak of the whole run, so that a moment when the shared machine was slow cannot inflate the
 shares. ``128x128`` is the TrajNet pretraining crop; ``256x256`` and ``416x512`` (a whole SDD scene at resize 0.25)
 the adaptation canvases.
@@ -34,6 +37,7 @@ import time
 
 import torch
 from peft import get_peft_model
+from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from peft_motion import MoSAConfig, YNet, YNetConfig, YNetMod, YNetModConfig
@@ -45,6 +49,25 @@ from peft_motion.precision import autocast, native_bf16
 # "bf16 plain": bf16 inside plain_ops(); "bf16 glibc": bf16 outside keep_freed_memory(). The glibc one comes first.
 VARIANTS = ("bf16 glibc", "fp32", "bf16", "bf16 plain")
 MODELS = {"ynet": (YNet, YNetConfig, ["encoder"]), "ynet_mod": (YNetMod, YNetModConfig, ["agent"])}
+
+
+CONVOLUTIONS = {"convolution", "convolution_backward", "_convolution_pointwise"}  # aten's and oneDNN's fused one
+
+
+class KernelClock(TorchDispatchMode):
+    """Wall seconds of the ops run under it, split into convolutions (forward, backward, oneDNN's fused forward)
+    and everything else."""
+
+    def __init__(self):
+        super().__init__()
+        self.seconds = {"conv": 0.0, "other": 0.0}
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        start = time.perf_counter()
+        out = func(*args, **(kwargs or {}))
+        kind = "conv" if func.overloadpacket.__name__ in CONVOLUTIONS else "other"
+        self.seconds[kind] += time.perf_counter() - start
+        return out
 
 
 def matmul_peak(size: int, dtype: torch.dtype, repeats: int = 20, warmup: int = 3) -> float:
@@ -116,7 +139,11 @@ def time_case(model_name, method, height, width, layout, batch_size, repeats, pe
                 seconds.clear()
         for precision, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
             peak[precision] = max(peak[precision], matmul_peak(gemm, dtype, repeats=3, warmup=1))
-    return {"flops": flops, **{v: statistics.median(t) for v, t in times.items()}}
+    with keep_freed_memory():
+        step(model, optimizer, batch, "bf16")  # the heap grows back after the round's trim
+        with KernelClock() as clock:
+            step(model, optimizer, batch, "bf16")
+    return {"flops": flops, "bf16 conv": clock.seconds["conv"], **{v: statistics.median(t) for v, t in times.items()}}
 
 
 def main(argv=None) -> None:
@@ -150,7 +177,7 @@ def main(argv=None) -> None:
     print(
         f"{'model':<9}{'method':<7}{'canvas':<9}{'layout':<15}{'GFLOP':>7}"
         f"{'fp32 s':>9}{'bf16 s':>9}{'fp32 /s':>9}{'bf16 /s':>9}{'bf16 x':>8}{'fp32 %pk':>10}{'bf16 %pk':>10}"
-        f"{'plain s':>9}{'fused x':>9}{'glibc s':>9}{'heap x':>8}"
+        f"{'plain s':>9}{'fused x':>9}{'glibc s':>9}{'heap x':>8}{'conv s':>8}{'conv %':>8}{'ceil %pk':>10}"
     )
     for model_name, method, size, layout, r in rows:
         gflop = r["flops"] / 1e9
@@ -161,6 +188,8 @@ def main(argv=None) -> None:
             f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%"
             f"{r['bf16 plain']:>9.3f}{r['bf16 plain'] / r['bf16']:>9.2f}"
             f"{r['bf16 glibc']:>9.3f}{r['bf16 glibc'] / r['bf16']:>8.2f}"
+            f"{r['bf16 conv']:>8.3f}{100 * r['bf16 conv'] / r['bf16']:>7.0f}%"
+            f"{100 * gflop / r['bf16 conv'] / peak['bf16']:>9.1f}%"
         )
 
 

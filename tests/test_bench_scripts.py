@@ -104,8 +104,11 @@ def test_bench_precision_reports_fp32_and_bf16_with_the_matmul_peak():
         ("ynet_mod", "full"),
         ("ynet_mod", "mosa"),
     ]
-    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-5].endswith("%") for row in rows)
-    assert all(float(value) > 0 for row in rows for value in row[-4:])  # bf16 plain ops, glibc malloc: s and ratio
+    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-8].endswith("%") for row in rows)  # bf16 %pk
+    assert all(float(value) > 0 for row in rows for value in row[-7:-3])  # bf16 plain ops, glibc malloc: s and ratio
+    for row in rows:  # the bf16 step's time in convolutions, its share, and the convolutions-only ceiling
+        conv_seconds, conv_share, ceiling = float(row[-3]), float(row[-2].rstrip("%")), float(row[-1].rstrip("%"))
+        assert 0 < conv_seconds and 0 < conv_share < 150 and ceiling > float(row[-8].rstrip("%"))
 
 
 def test_bench_protocol_splits_an_adaptation_run_into_phases_for_each_validation_metric(tiny_experiment, monkeypatch):
