@@ -469,3 +469,11 @@ def test_broadcast_cat_promotes_dtypes_as_cat_does_and_is_plain_inside_plain_ops
     torch.testing.assert_close(plain, out, rtol=0, atol=0)
     fused.broadcast_cat([scene, motion], torch.channels_last)
     assert calls == [1]
+
+
+def test_broadcast_cat_builds_its_output_on_the_parts_device():
+    parts = [torch.empty(1, 2, 4, 4, device="meta"), torch.empty(3, 5, 4, 4, device="meta", requires_grad=True)]
+    out = fused.broadcast_cat(parts, torch.channels_last)
+    assert out.device.type == "meta" and out.shape == (3, 7, 4, 4)
+    (grad,) = torch.autograd.grad(out.sum(), parts[1])
+    assert grad.device.type == "meta" and grad.shape == (3, 5, 4, 4)

@@ -196,7 +196,10 @@ class _BroadcastCat(torch.autograd.Function):
     @staticmethod
     def forward(ctx, batch, layout, *parts):
         channels = [part.shape[1] for part in parts]
-        out = torch.empty((batch, sum(channels), *parts[0].shape[2:]), dtype=parts[0].dtype, memory_format=layout)
+        like = parts[0]
+        out = torch.empty(
+            (batch, sum(channels), *like.shape[2:]), dtype=like.dtype, device=like.device, memory_format=layout
+        )
         for part, start, width in zip(parts, _starts(channels), channels):
             out[:, start : start + width].copy_(part)
         ctx.channels, ctx.layout = channels, layout
