@@ -13,7 +13,7 @@ every round so that all see the same machine state:
 The report gives seconds per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16
 (``fused x``) and what the kept heap gives (``heap x``), the step's FLOPs (``torch.utils.flop_counter``, counted once
 per case) as achieved GFLOP/s, and that as a fraction of the matmul peak of the same precision (``--gemm`` square
-matrices). One more bf16 step runs under a clock on every op: ``conv s`` is its time in convolutions (forward,
+matrices). One more bf16 step runs under a clock on its convolutions: ``conv s`` is its time in convolutions (forward,
 backward, oneDNN's fused conv + post-ops), ``conv %`` that share of the median bf16 step, and ``ceil %pk`` the share
 of the bf16 peak the step would reach if nothing but its convolutions took time (oneDNN's kernels at these shapes
 bound it). The peak is measured at the start and again in every round of every case, and the table is printed at the
@@ -54,19 +54,18 @@ MODELS = {"ynet": (YNet, YNetConfig, ["encoder"]), "ynet_mod": (YNetMod, YNetMod
 CONVOLUTIONS = {"convolution", "convolution_backward", "_convolution_pointwise"}  # aten's and oneDNN's fused one
 
 
-class KernelClock(TorchDispatchMode):
-    """Wall seconds of the ops run under it, split into convolutions (forward, backward, oneDNN's fused forward)
-    and everything else."""
+class ConvolutionClock(TorchDispatchMode):
+    """Wall seconds spent in the convolutions (forward, backward, oneDNN's fused forward) run under it."""
 
     def __init__(self):
         super().__init__()
-        self.seconds = {"conv": 0.0, "other": 0.0}
+        self.seconds = 0.0
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         start = time.perf_counter()
         out = func(*args, **(kwargs or {}))
-        kind = "conv" if func.overloadpacket.__name__ in CONVOLUTIONS else "other"
-        self.seconds[kind] += time.perf_counter() - start
+        if func.overloadpacket.__name__ in CONVOLUTIONS:
+            self.seconds += time.perf_counter() - start
         return out
 
 
@@ -141,9 +140,9 @@ def time_case(model_name, method, height, width, layout, batch_size, repeats, pe
             peak[precision] = max(peak[precision], matmul_peak(gemm, dtype, repeats=3, warmup=1))
     with keep_freed_memory():
         step(model, optimizer, batch, "bf16")  # the heap grows back after the round's trim
-        with KernelClock() as clock:
+        with ConvolutionClock() as clock:
             step(model, optimizer, batch, "bf16")
-    return {"flops": flops, "bf16 conv": clock.seconds["conv"], **{v: statistics.median(t) for v, t in times.items()}}
+    return {"flops": flops, "bf16 conv": clock.seconds, **{v: statistics.median(t) for v, t in times.items()}}
 
 
 def main(argv=None) -> None:

@@ -19,6 +19,7 @@ supported.
 from __future__ import annotations
 
 import functools
+import itertools
 from contextlib import contextmanager
 from contextvars import ContextVar
 
@@ -195,22 +196,22 @@ class _BroadcastCat(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, batch, layout, *parts):
-        channels = [part.shape[1] for part in parts]
+        ends = list(itertools.accumulate(part.shape[1] for part in parts))
         like = parts[0]
         out = torch.empty(
-            (batch, sum(channels), *like.shape[2:]), dtype=like.dtype, device=like.device, memory_format=layout
+            (batch, ends[-1], *like.shape[2:]), dtype=like.dtype, device=like.device, memory_format=layout
         )
-        for part, start, width in zip(parts, _starts(channels), channels):
-            out[:, start : start + width].copy_(part)
-        ctx.channels, ctx.layout = channels, layout
-        ctx.broadcast = [part.shape[0] != batch for part in parts]
+        ctx.spans = [(end - part.shape[1], end, part.shape[0] != batch) for part, end in zip(parts, ends)]
+        ctx.layout = layout
+        for part, (start, end, _) in zip(parts, ctx.spans):
+            out[:, start:end].copy_(part)
         return out
 
     @staticmethod
     def backward(ctx, grad):
         grads = []
-        for start, width, broadcast in zip(_starts(ctx.channels), ctx.channels, ctx.broadcast):
-            part = grad[:, start : start + width]
+        for start, end, broadcast in ctx.spans:
+            part = grad[:, start:end]
             grads.append((_batch_sum(part) if broadcast else part).contiguous(memory_format=ctx.layout))
         return None, None, *grads
 
@@ -221,10 +222,6 @@ def _batch_sum(x: Tensor) -> Tensor:
     if x.ndim == 4 and x.stride(1) == 1 and x.shape[1] > 1:  # channels innermost (a slice is not contiguous)
         return x.permute(0, 2, 3, 1).sum(0, keepdim=True).permute(0, 3, 1, 2)
     return x.sum(0, keepdim=True)
-
-
-def _starts(widths: list[int]) -> list[int]:
-    return [sum(widths[:i]) for i in range(len(widths))]
 
 
 def broadcast_cat(parts: list[Tensor], layout: torch.memory_format) -> Tensor:
