@@ -477,3 +477,139 @@ def test_broadcast_cat_builds_its_output_on_the_parts_device():
     assert out.device.type == "meta" and out.shape == (3, 7, 4, 4)
     (grad,) = torch.autograd.grad(out.sum(), parts[1])
     assert grad.device.type == "meta" and grad.shape == (3, 5, 4, 4)
+
+
+def _interpolate_then(layer, x):
+    return layer(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
+
+
+@pytest.mark.parametrize("size", [(2, 2), (2, 5), (3, 3), (9, 7)])
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last])
+@pytest.mark.parametrize("with_bias", [False, True])
+def test_subpixel_upsample_conv_is_interpolate_then_conv_in_value_and_gradients(size, layout, with_bias):
+    torch.manual_seed(0)
+    conv = nn.Conv2d(4, 3, 3, padding=1, bias=with_bias).double()
+    x = torch.randn(2, 4, *size, dtype=torch.float64).to(memory_format=layout).requires_grad_()
+    tensors = [x, conv.weight, *([conv.bias] if with_bias else [])]
+    out, grads = _with_gradients(fused.subpixel_upsample_conv(conv, conv.weight, x), tensors, layout)
+    reference, reference_grads = _with_gradients(_interpolate_then(conv, x), tensors, layout)
+    assert out.is_contiguous(memory_format=layout)
+    torch.testing.assert_close(out, reference, rtol=1e-12, atol=1e-12)
+    for grad, reference_grad in zip(grads, reference_grads, strict=True):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("trained", ["input", "weight", "bias"])
+def test_subpixel_upsample_conv_gives_gradients_only_where_asked(trained):
+    torch.manual_seed(0)
+    conv = nn.Conv2d(4, 3, 3, padding=1).double().requires_grad_(False)
+    x = torch.randn(2, 4, 5, 6, dtype=torch.float64)
+    tensor = {"input": x, "weight": conv.weight, "bias": conv.bias}[trained].requires_grad_()
+    grad = _with_gradients(fused.subpixel_upsample_conv(conv, conv.weight, x), [tensor])[1][0]
+    reference = _with_gradients(_interpolate_then(conv, x), [tensor])[1][0]
+    torch.testing.assert_close(grad, reference, rtol=1e-12, atol=1e-12)
+
+
+def test_subpixel_upsample_conv_refuses_what_it_cannot_compute():
+    conv = nn.Conv2d(4, 3, 3, padding=1)
+    with pytest.raises(ValueError, match=r"at least 2x2 \(got \(1, 5\)\)"):
+        fused.subpixel_upsample_conv(conv, conv.weight, torch.randn(1, 4, 1, 5))
+    wide = nn.Conv2d(4, 3, 5, padding=2)
+    with pytest.raises(ValueError, match=r"3x3 conv with stride 1 and padding 1 \(got kernel \(5, 5\)"):
+        fused.subpixel_upsample_conv(wide, wide.weight, torch.randn(1, 4, 4, 4))
+
+
+def test_subpixel_upsample_conv_under_bf16_autocast_gives_float32_gradients_within_bf16_rounding():
+    torch.manual_seed(0)
+    conv = nn.Conv2d(16, 8, 3, padding=1)
+    x = torch.randn(2, 16, 12, 10).to(memory_format=torch.channels_last).requires_grad_()
+    tensors = [x, conv.weight, conv.bias]
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out, grads = _with_gradients(fused.subpixel_upsample_conv(conv, conv.weight, x), tensors)
+        reference, reference_grads = _with_gradients(_interpolate_then(conv, x), tensors)
+    assert out.dtype == torch.bfloat16 and [g.dtype for g in grads] == [torch.float32] * 3
+    torch.testing.assert_close(out.float(), reference.float(), rtol=2e-2, atol=2e-2)
+    for grad, reference_grad in zip(grads, reference_grads, strict=True):
+        assert (grad - reference_grad).norm() < 2e-2 * reference_grad.norm()
+
+
+def _count_subpixel_convs(monkeypatch) -> list:
+    calls = []
+    monkeypatch.setattr(
+        fused._SubpixelConv, "apply", lambda *a, _apply=fused._SubpixelConv.apply: calls.append(1) or _apply(*a)
+    )
+    return calls
+
+
+@needs_onednn
+def test_upsample_conv_goes_sub_pixel_in_bf16_from_the_size_threshold_up_only(monkeypatch):
+    torch.manual_seed(0)
+    conv = nn.Conv2d(8, 4, 3, padding=1)
+    calls = _count_subpixel_convs(monkeypatch)
+    monkeypatch.setattr(fused, "_SUBPIXEL_MIN_PIXELS", 6 * 6)
+    large, small = torch.randn(2, 8, 6, 6), torch.randn(2, 8, 5, 6)
+    fp32 = fused.upsample_conv(conv, large)
+    assert calls == []  # fp32 keeps the plain ops, to the bit
+    torch.testing.assert_close(fp32, _interpolate_then(conv, large), rtol=0, atol=0)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        fused.upsample_conv(conv, small)
+        assert calls == []
+        out = fused.upsample_conv(conv, large)
+        assert calls == [1]
+        with plain_ops():
+            reference = fused.upsample_conv(conv, large)
+        assert calls == [1]
+        seen = []
+        handle = conv.register_forward_hook(lambda *args: seen.append("hook"))
+        fused.upsample_conv(conv, large)
+        assert calls == [1] and seen == ["hook"]
+        handle.remove()
+    torch.testing.assert_close(out.float(), reference.float(), rtol=2e-2, atol=2e-2)
+
+
+@needs_onednn
+def test_upsample_conv_folds_a_mosa_layer_with_the_same_adapter_gradients(monkeypatch):
+    torch.manual_seed(0)
+    model = get_peft_model(_Stack(), MoSAConfig(r=2, target_modules=["0"]))
+    adapters = [p for p in model.parameters() if p.requires_grad]
+    for parameter in adapters:
+        nn.init.normal_(parameter, std=0.1)
+    layer = model.base_model.model.layers[0]
+    x = torch.randn(2, 3, 6, 7, dtype=torch.float64)
+    model.double()
+    calls = _count_subpixel_convs(monkeypatch)
+    conv, weight = fused._single_conv(layer)
+    out, grads = _with_gradients(fused.subpixel_upsample_conv(conv, weight, x), adapters)
+    assert calls == [1]
+    reference, reference_grads = _with_gradients(_interpolate_then(layer, x), adapters)
+    torch.testing.assert_close(out, reference, rtol=1e-12, atol=1e-12)
+    for grad, reference_grad in zip(grads, reference_grads, strict=True):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-10, atol=1e-12)
+
+
+@needs_onednn
+@pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
+def test_a_bf16_training_step_with_sub_pixel_decoder_levels_is_within_bf16_rounding_of_the_plain_one(
+    kind, monkeypatch
+):
+    model = tiny_model(kind).to(memory_format=torch.channels_last)
+    batch = make_batch(model, height=64, width=64)
+    calls = _count_subpixel_convs(monkeypatch)
+    monkeypatch.setattr(fused, "_SUBPIXEL_MIN_PIXELS", 4)
+
+    def loss_and_grads():
+        model.zero_grad(set_to_none=True)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss = model(batch["scene"], batch["observed_maps"], batch["future"]).loss
+        loss.backward()
+        return loss, [p.grad for p in model.parameters()]
+
+    loss, grads = loss_and_grads()
+    levels = len(model.goal_decoder.upsample_conv) + len(model.traj_decoder.upsample_conv)
+    assert len(calls) == levels
+    with plain_ops():
+        reference, reference_grads = loss_and_grads()
+    assert len(calls) == levels
+    torch.testing.assert_close(loss, reference, rtol=1e-2, atol=0)
+    total = torch.cat([(g - r).flatten() for g, r in zip(grads, reference_grads)]).norm()
+    assert total < 5e-2 * torch.cat([r.flatten() for r in reference_grads]).norm()

@@ -8,7 +8,9 @@ composite, about a sixth of a bf16 step at 256x256). oneDNN applies the ReLU and
 over ``cat(upsampled, skip[, maps])`` runs as one conv per part chained by the sum post-op (:func:`conv_cat_relu`), so
 the concatenation is never written; there, in bf16, each partial sum rounds to bfloat16 before the next is added.
 Y-Net-Mod's per-level ``cat(scene, motion)`` is written once in the model's layout with dense part gradients
-(:func:`broadcast_cat`). Adapter layers whose adapters fold into one convolution (MoSA ``kernel`` layout, parallel
+(:func:`broadcast_cat`). In bf16, a decoder level's bilinear 2x upsampling and the 3x3 conv after it run as one
+convolution of the low-resolution map with a sub-pixel kernel (:func:`upsample_conv`), so the upsampled map is never
+written either. Adapter layers whose adapters fold into one convolution (MoSA ``kernel`` layout, parallel
 adapters) are fused the same way. Where the fused op cannot run or must not (not CPU, a conv that is not a plain
 ``nn.Conv2d``, forward hooks, a build without oneDNN, inside :func:`plain_ops`), the same result is computed with the
 usual ops. In fp32 both give the same numbers to float rounding; in bf16 the fused sum adds before rounding to bfloat16
@@ -119,10 +121,15 @@ def conv_relu(
     return _ConvReLU.apply(x, weight, bias, add, geometry)
 
 
+def _compute_dtype(like: Tensor) -> torch.dtype:
+    """The dtype a CPU convolution of ``like`` computes in: autocast's, else ``like``'s."""
+    return torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else like.dtype
+
+
 def _fused_arguments(conv: nn.Conv2d, like: Tensor, *tensors: Tensor | None) -> tuple[list, tuple]:
-    """``tensors`` in the dtype the fused call computes in (autocast's, else ``like``'s; None stays None), and
+    """``tensors`` in the dtype the fused call computes in (:func:`_compute_dtype`; None stays None), and
     ``conv``'s geometry as the oneDNN op takes it."""
-    dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else like.dtype
+    dtype = _compute_dtype(like)
     cast = [None if tensor is None else tensor.to(dtype) for tensor in tensors]
     return cast, (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
 
@@ -236,6 +243,161 @@ def broadcast_cat(parts: list[Tensor], layout: torch.memory_format) -> Tensor:
         return torch.cat([part.expand(batch, -1, -1, -1) for part in parts], dim=1).contiguous(memory_format=layout)
     dtype = functools.reduce(torch.promote_types, (part.dtype for part in parts))  # as torch.cat promotes
     return _BroadcastCat.apply(batch, layout, *(part.to(dtype) for part in parts))
+
+
+# Row s + 1 gives the upsampled sample 2i + s (s = -1..2) of a 1-D signal x as weights on x[i - 1], x[i], x[i + 1]
+# (bilinear, scale 2, align_corners=False): a 3-tap kernel over the upsampled signal is, for output phase p, the
+# 3-tap kernel ``w @ _UPSAMPLE_TAPS[p : p + 3]`` over the low-resolution one.
+_SUBPIXEL_MIN_PIXELS = 64 * 64  # input pixels; smaller maps keep the plain ops (whole bf16 steps, bench/README.md)
+_UPSAMPLE_TAPS = ((0.75, 0.25, 0.0), (0.25, 0.75, 0.0), (0.0, 0.75, 0.25), (0.0, 0.25, 0.75))
+
+
+def _subpixel_kernel(weight: Tensor) -> Tensor:
+    """``(4 * out, in, 3, 3)`` kernel over the low-resolution map for the 3x3 ``weight`` over its 2x bilinear
+    upsampling: output phase (dy, dx) in channels ``(2 * dy + dx) * out ...``, computed in ``weight``'s dtype."""
+    taps = weight.new_tensor(_UPSAMPLE_TAPS)
+    phase_taps = torch.stack([taps[0:3], taps[1:4]])  # (phase, kernel tap, low-resolution tap)
+    with torch.autocast(weight.device.type, enabled=False):
+        kernel = torch.einsum("ocab,yaj,xbk->yxocjk", weight, phase_taps, phase_taps)
+    return kernel.reshape(4 * weight.shape[0], *weight.shape[1:])
+
+
+# The output's border ring, two pixels wide (rows, columns), where the zero padding of the upsampled map makes the
+# sub-pixel kernel wrong, and the band of the input, two pixels wide, that each side of the ring is computed from.
+_RING = (
+    (slice(0, 2), slice(None)),
+    (slice(-2, None), slice(None)),
+    (slice(2, -2), slice(0, 2)),
+    (slice(2, -2), slice(-2, None)),
+)
+_RING_SOURCE = (
+    (slice(0, 2), slice(None)),
+    (slice(-2, None), slice(None)),
+    (slice(None), slice(0, 2)),
+    (slice(None), slice(-2, None)),
+)
+
+
+def _interpolate_conv(x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
+    return F.conv2d(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False), weight, bias, padding=1)
+
+
+def _ring_bands(sources: list[Tensor], weight: Tensor, bias: Tensor | None) -> list[Tensor]:
+    """The sides of the output's ring, computed the plain way from their ``sources`` (the bands of the input at
+    :data:`_RING_SOURCE`), in their dtype with autocast off."""
+    with torch.autocast(weight.device.type, enabled=False):
+        return [
+            _interpolate_conv(source, weight, bias)[:, :, rows, cols] for source, (rows, cols) in zip(sources, _RING)
+        ]
+
+
+def _ring_sources(x: Tensor) -> list[Tensor]:
+    return [x[:, :, rows, cols] for rows, cols in _RING_SOURCE]
+
+
+def _phases_of(full: Tensor) -> Tensor:
+    """A ``(B, C, 2H, 2W)`` map viewed as ``(B, dy, dx, C, H, W)``: its sub-pixel phases."""
+    return full.unflatten(2, (-1, 2)).unflatten(4, (-1, 2)).permute(0, 3, 5, 1, 2, 4)
+
+
+class _SubpixelConv(torch.autograd.Function):
+    """``conv3x3(upsample2x(x))``: the interior as one convolution of ``x`` with the sub-pixel kernel, its phases
+    interleaved into the output, the border ring from :func:`_ring_bands`. Backward runs the convolution's backward
+    over the de-interleaved gradient and adds the bands' input gradient into it in place."""
+
+    @staticmethod
+    def forward(ctx, x, kernel, kernel_bias, weight, bias):
+        y = torch.ops.aten.convolution(x, kernel, kernel_bias, [1, 1], [1, 1], [1, 1], False, [0, 0], 1)
+        out = torch.empty(
+            (x.shape[0], weight.shape[0], 2 * x.shape[2], 2 * x.shape[3]),
+            dtype=y.dtype,
+            device=y.device,
+            memory_format=_layout(x),
+        )
+        _phases_of(out).copy_(y.unflatten(1, (2, 2, weight.shape[0])))
+        for (rows, cols), band in zip(_RING, _ring_bands(_ring_sources(x), weight, bias)):
+            out[:, :, rows, cols] = band
+        ctx.save_for_backward(x, kernel, weight, bias)
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        x, kernel, weight, bias = ctx.saved_tensors
+        needs_x, needs_kernel, needs_kernel_bias, needs_weight, needs_bias = ctx.needs_input_grad
+        grad_y = torch.empty(
+            (x.shape[0], kernel.shape[0], *x.shape[2:]), dtype=grad.dtype, device=grad.device, memory_format=_layout(x)
+        )
+        grad_y.unflatten(1, (2, 2, weight.shape[0])).copy_(_phases_of(grad))
+        grad_y[:, :, [0, -1]] = 0  # those outputs are the ring's
+        grad_y[:, :, :, [0, -1]] = 0
+        grad_x, grad_kernel, grad_kernel_bias = torch.ops.aten.convolution_backward(
+            grad_y, x, kernel, None if bias is None else [kernel.shape[0]], [1, 1], [1, 1], [1, 1], False, [0, 0],
+            1, [needs_x, needs_kernel, needs_kernel_bias],
+        )  # fmt: skip
+        sources = [source.detach().requires_grad_(needs_x) for source in _ring_sources(x)]
+        weight_ = weight.detach().requires_grad_(needs_weight)
+        bias_ = None if bias is None else bias.detach().requires_grad_(needs_bias)
+        wanted = [t for t in (*sources, weight_, bias_) if t is not None and t.requires_grad]
+        grad_weight = grad_bias = None
+        if wanted:
+            with torch.enable_grad():
+                bands = _ring_bands(sources, weight_, bias_)
+            found = list(torch.autograd.grad(bands, wanted, [grad[:, :, rows, cols] for rows, cols in _RING]))
+            if needs_x:
+                for (rows, cols), grad_source in zip(_RING_SOURCE, found[:4]):
+                    grad_x[:, :, rows, cols] += grad_source
+                found = found[4:]
+            grad_weight = found.pop(0) if needs_weight else None
+            grad_bias = found.pop(0) if bias_ is not None and needs_bias else None
+        return grad_x, grad_kernel, grad_kernel_bias, grad_weight, grad_bias
+
+
+def upsample_conv(layer: nn.Module, x: Tensor) -> Tensor:
+    """``layer(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))`` for a 3x3 conv (or an
+    adapter layer folding into one): Y-Net's decoder step up.
+
+    In bfloat16 on CPU, from ``x`` of :data:`_SUBPIXEL_MIN_PIXELS` up, it runs as :func:`subpixel_upsample_conv`,
+    which never writes the upsampled map. In float32 the plain ops stay (the sub-pixel step measured 1.05-1.15x
+    slower there: the fp32 convolutions are compute-bound), and so do small maps, where its extra calls cost more
+    than the passes it saves."""
+    single = None if has_hooks(layer) else _single_conv(layer)
+    if (
+        single is None
+        or not _fusable(single[0], x)
+        or not _is_plain_3x3(single[0])
+        or x.shape[2] * x.shape[3] < _SUBPIXEL_MIN_PIXELS
+        or _compute_dtype(x) != torch.bfloat16
+    ):
+        return layer(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
+    return subpixel_upsample_conv(*single, x)
+
+
+def subpixel_upsample_conv(conv: nn.Conv2d, weight: Tensor, x: Tensor) -> Tensor:
+    """``conv`` (3x3, stride 1, padding 1; its kernel replaced by ``weight``) over the 2x bilinear upsampling of ``x``
+    (``align_corners=False``), as one convolution of ``x`` with the sub-pixel kernel (:func:`_subpixel_kernel`) and
+    the output's border ring computed the plain way on bands of ``x`` two pixels wide (``x`` at least 2x2). The same
+    values to float rounding: the interpolation weights fold into the kernel before it rounds to the compute dtype,
+    where the plain ops round the upsampled map."""
+    if min(x.shape[2:]) < 2 or not _is_plain_3x3(conv):
+        raise ValueError(
+            f"subpixel_upsample_conv: needs a 3x3 conv with stride 1 and padding 1 (got kernel {conv.kernel_size}, "
+            f"stride {conv.stride}, padding {conv.padding}) and a map of at least 2x2 (got {tuple(x.shape[2:])})"
+        )
+    kernel = _subpixel_kernel(weight).contiguous(memory_format=_layout(x))
+    kernel_bias = None if conv.bias is None else conv.bias.repeat(4)
+    (x, kernel, kernel_bias, weight, bias), _ = _fused_arguments(conv, x, x, kernel, kernel_bias, weight, conv.bias)
+    return _SubpixelConv.apply(x, kernel, kernel_bias, weight, bias)
+
+
+def _is_plain_3x3(conv: nn.Conv2d) -> bool:
+    return (
+        conv.kernel_size == (3, 3)
+        and tuple(conv.padding) == (1, 1)
+        and conv.stride == (1, 1)
+        and conv.dilation == (1, 1)
+        and conv.groups == 1
+    )
 
 
 def has_hooks(module: nn.Module) -> bool:

@@ -19,7 +19,16 @@ from transformers.utils import ModelOutput
 
 from ...precision import autocast
 from .configuration_ynet import YNetConfig, YNetModConfig
-from .fused import bce_with_logits, broadcast_cat, conv_cat_relu, conv_relu, has_hooks, is_channels_last, run_layers
+from .fused import (
+    bce_with_logits,
+    broadcast_cat,
+    conv_cat_relu,
+    conv_relu,
+    has_hooks,
+    is_channels_last,
+    run_layers,
+    upsample_conv,
+)
 from .heatmaps import crop_heatmaps, distance_template, gaussian_template, paste_heatmaps, support_box
 from .sampling import sample_waypoints, softargmax
 
@@ -132,9 +141,8 @@ class YNetDecoder(nn.Module):
         features = features[::-1]
         extras = [()] * len(features) if extras is None else [(extra,) for extra in extras[::-1]]
         x = run_layers(self.center, torch.cat([features[0], *extras[0]], dim=1) if extras[0] else features[0])
-        for skip, extra, block, upsample_conv in zip(features[1:], extras[1:], self.decoder, self.upsample_conv):
-            x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
-            parts = [upsample_conv(x), skip, *extra]
+        for skip, extra, block, upsample in zip(features[1:], extras[1:], self.decoder, self.upsample_conv):
+            parts = [upsample_conv(upsample, x), skip, *extra]
             if torch.is_grad_enabled() and self._starts_with_conv_relu(block):  # training; predict keeps its path
                 x = run_layers(block[2:], conv_cat_relu(block[0], parts))
             else:
@@ -175,9 +183,8 @@ class YNetDecoder(nn.Module):
         centre = convs[0]
         x = conv_relu(centre, maps[0], centre.weight[:, features[0].shape[1] :], None, add=cache[0])
         x = run_layers(self.center[2:], x)
-        for level, (block, upsample_conv) in enumerate(zip(self.decoder, self.upsample_conv), start=1):
-            x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
-            up = upsample_conv(x)
+        for level, (block, upsample) in enumerate(zip(self.decoder, self.upsample_conv), start=1):
+            up = upsample_conv(upsample, x)
             conv, split = convs[level], up.shape[1] + features[level].shape[1]
             weight = torch.cat([conv.weight[:, : up.shape[1]], conv.weight[:, split:]], dim=1)
             x = conv_relu(conv, torch.cat([up, maps[level]], dim=1), weight, None, add=cache[level])
