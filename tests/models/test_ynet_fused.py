@@ -515,8 +515,11 @@ def test_subpixel_upsample_conv_refuses_what_it_cannot_compute():
     with pytest.raises(ValueError, match=r"at least 2x2 \(got \(1, 5\)\)"):
         fused.subpixel_upsample_conv(conv, conv.weight, torch.randn(1, 4, 1, 5))
     wide = nn.Conv2d(4, 3, 5, padding=2)
-    with pytest.raises(ValueError, match=r"3x3 conv with stride 1 and padding 1 \(got kernel \(5, 5\)"):
+    with pytest.raises(ValueError, match=r"3x3 conv with stride 1 and zero padding 1 \(got kernel \(5, 5\)"):
         fused.subpixel_upsample_conv(wide, wide.weight, torch.randn(1, 4, 4, 4))
+    reflecting = nn.Conv2d(4, 3, 3, padding=1, padding_mode="reflect")
+    with pytest.raises(ValueError, match=r"padding \(1, 1\) 'reflect'"):
+        fused.subpixel_upsample_conv(reflecting, reflecting.weight, torch.randn(1, 4, 4, 4))
 
 
 def test_subpixel_upsample_conv_under_bf16_autocast_gives_float32_gradients_within_bf16_rounding():

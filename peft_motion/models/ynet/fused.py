@@ -343,13 +343,12 @@ class _SubpixelConv(torch.autograd.Function):
         if wanted:
             with torch.enable_grad():
                 bands = _ring_bands(sources, weight_, bias_)
-            found = list(torch.autograd.grad(bands, wanted, [grad[:, :, rows, cols] for rows, cols in _RING]))
+            found = iter(torch.autograd.grad(bands, wanted, [grad[:, :, rows, cols] for rows, cols in _RING]))
             if needs_x:
-                for (rows, cols), grad_source in zip(_RING_SOURCE, found[:4]):
-                    grad_x[:, :, rows, cols] += grad_source
-                found = found[4:]
-            grad_weight = found.pop(0) if needs_weight else None
-            grad_bias = found.pop(0) if bias_ is not None and needs_bias else None
+                for rows, cols in _RING_SOURCE:
+                    grad_x[:, :, rows, cols] += next(found)
+            grad_weight = next(found) if weight_.requires_grad else None
+            grad_bias = next(found) if bias_ is not None and bias_.requires_grad else None
         return grad_x, grad_kernel, grad_kernel_bias, grad_weight, grad_bias
 
 
@@ -381,8 +380,9 @@ def subpixel_upsample_conv(conv: nn.Conv2d, weight: Tensor, x: Tensor) -> Tensor
     where the plain ops round the upsampled map."""
     if min(x.shape[2:]) < 2 or not _is_plain_3x3(conv):
         raise ValueError(
-            f"subpixel_upsample_conv: needs a 3x3 conv with stride 1 and padding 1 (got kernel {conv.kernel_size}, "
-            f"stride {conv.stride}, padding {conv.padding}) and a map of at least 2x2 (got {tuple(x.shape[2:])})"
+            f"subpixel_upsample_conv: needs a 3x3 conv with stride 1 and zero padding 1 (got kernel "
+            f"{conv.kernel_size}, stride {conv.stride}, padding {conv.padding} {conv.padding_mode!r}) and a map of at "
+            f"least 2x2 (got {tuple(x.shape[2:])})"
         )
     kernel = _subpixel_kernel(weight).contiguous(memory_format=_layout(x))
     kernel_bias = None if conv.bias is None else conv.bias.repeat(4)
@@ -392,7 +392,8 @@ def subpixel_upsample_conv(conv: nn.Conv2d, weight: Tensor, x: Tensor) -> Tensor
 
 def _is_plain_3x3(conv: nn.Conv2d) -> bool:
     return (
-        conv.kernel_size == (3, 3)
+        conv.padding_mode == "zeros"
+        and conv.kernel_size == (3, 3)
         and tuple(conv.padding) == (1, 1)
         and conv.stride == (1, 1)
         and conv.dilation == (1, 1)
