@@ -187,10 +187,7 @@ def test_run_layers_fuses_adapter_layers_that_fold_into_one_conv_with_the_same_g
         if parameter.requires_grad:  # the adapters start at zero; make them count
             nn.init.normal_(parameter, std=0.1)
     x = torch.randn(2, 3, 8, 8).to(memory_format=torch.channels_last)
-    calls = []
-    monkeypatch.setattr(
-        fused._ConvReLU, "apply", lambda *a, _apply=fused._ConvReLU.apply: calls.append(1) or _apply(*a)
-    )
+    calls = _count_applies(monkeypatch, fused._ConvReLU)
 
     def loss_and_grads():
         model.zero_grad(set_to_none=True)
@@ -341,11 +338,10 @@ def test_double_backward_needs_plain_ops():
     assert conv.weight.grad is not None
 
 
-def _count_cat_fusions(monkeypatch) -> list:
+def _count_applies(monkeypatch, function: type[torch.autograd.Function]) -> list:
+    """A list that grows by one at each ``function.apply`` call (which still runs)."""
     calls = []
-    monkeypatch.setattr(
-        fused._ConvCatReLU, "apply", lambda *a, _apply=fused._ConvCatReLU.apply: calls.append(1) or _apply(*a)
-    )
+    monkeypatch.setattr(function, "apply", lambda *a, _apply=function.apply: calls.append(1) or _apply(*a))
     return calls
 
 
@@ -364,7 +360,7 @@ def test_conv_cat_relu_matches_the_conv_of_the_concatenation_in_value_and_gradie
     conv = nn.Conv2d(sum(widths), 5, 3, padding=1, bias=with_bias).to(memory_format=torch.channels_last)
     parts = [torch.randn(2, w, 12, 10).to(memory_format=torch.channels_last).requires_grad_() for w in widths]
     tensors = [conv.weight, *([conv.bias] if with_bias else []), *parts]
-    calls = _count_cat_fusions(monkeypatch)
+    calls = _count_applies(monkeypatch, fused._ConvCatReLU)
     out, grads = _with_gradients(fused.conv_cat_relu(conv, parts), tensors)
     assert calls == [1]
     reference, reference_grads = _with_gradients(F.relu(conv(torch.cat(parts, dim=1))), tensors)
@@ -390,16 +386,21 @@ def test_conv_cat_relu_under_bf16_autocast_gives_float32_gradients_within_bf16_r
         assert (grad - reference_grad).norm() < 6e-2 * reference_grad.norm()
 
 
-@needs_onednn
-def test_conv_cat_relu_folds_a_mosa_layer_and_steps_aside_for_nchw_parts_and_hooks(monkeypatch):
+def _stack_with_mosa():
+    """``_Stack`` with MoSA (r = 2, non-zero adapters) on its first conv: the model, that layer, the adapters."""
     torch.manual_seed(0)
     model = get_peft_model(_Stack(), MoSAConfig(r=2, target_modules=["0"]))
     adapters = [p for p in model.parameters() if p.requires_grad]
     for parameter in adapters:
         nn.init.normal_(parameter, std=0.1)
-    layer = model.base_model.model.layers[0]
+    return model, model.base_model.model.layers[0], adapters
+
+
+@needs_onednn
+def test_conv_cat_relu_folds_a_mosa_layer_and_steps_aside_for_nchw_parts_and_hooks(monkeypatch):
+    _, layer, adapters = _stack_with_mosa()
     parts = [torch.randn(2, w, 8, 8).to(memory_format=torch.channels_last) for w in (2, 1)]
-    calls = _count_cat_fusions(monkeypatch)
+    calls = _count_applies(monkeypatch, fused._ConvCatReLU)
     out, grads = _with_gradients(fused.conv_cat_relu(layer, parts), adapters)
     assert calls == [1]
     with plain_ops():
@@ -408,10 +409,7 @@ def test_conv_cat_relu_folds_a_mosa_layer_and_steps_aside_for_nchw_parts_and_hoo
     for grad, reference_grad in zip(grads, reference_grads, strict=True):
         torch.testing.assert_close(grad, reference_grad, rtol=1e-5, atol=1e-6)
     assert calls == [1]  # not inside plain_ops
-    relu_calls = []
-    monkeypatch.setattr(
-        fused._ConvReLU, "apply", lambda *a, _apply=fused._ConvReLU.apply: relu_calls.append(1) or _apply(*a)
-    )
+    relu_calls = _count_applies(monkeypatch, fused._ConvReLU)
     fused.conv_cat_relu(layer, [p.contiguous() for p in parts])  # NCHW parts: the concatenation, conv + ReLU fused
     assert relu_calls == [1]
     seen = []
@@ -425,7 +423,7 @@ def test_conv_cat_relu_folds_a_mosa_layer_and_steps_aside_for_nchw_parts_and_hoo
 def test_a_channels_last_training_forward_runs_every_decoder_level_without_its_concatenation(kind, monkeypatch):
     model = tiny_model(kind)
     batch = make_batch(model, height=64, width=64)
-    calls = _count_cat_fusions(monkeypatch)
+    calls = _count_applies(monkeypatch, fused._ConvCatReLU)
     model(batch["scene"], batch["observed_maps"], batch["future"])
     assert calls == []  # NCHW
     model.to(memory_format=torch.channels_last)
@@ -536,19 +534,11 @@ def test_subpixel_upsample_conv_under_bf16_autocast_gives_float32_gradients_with
         assert (grad - reference_grad).norm() < 2e-2 * reference_grad.norm()
 
 
-def _count_subpixel_convs(monkeypatch) -> list:
-    calls = []
-    monkeypatch.setattr(
-        fused._SubpixelConv, "apply", lambda *a, _apply=fused._SubpixelConv.apply: calls.append(1) or _apply(*a)
-    )
-    return calls
-
-
 @needs_onednn
 def test_upsample_conv_goes_sub_pixel_in_bf16_from_the_size_threshold_up_only(monkeypatch):
     torch.manual_seed(0)
     conv = nn.Conv2d(8, 4, 3, padding=1)
-    calls = _count_subpixel_convs(monkeypatch)
+    calls = _count_applies(monkeypatch, fused._SubpixelConv)
     monkeypatch.setattr(fused, "_SUBPIXEL_MIN_PIXELS", 6 * 6)
     large, small = torch.randn(2, 8, 6, 6), torch.randn(2, 8, 5, 6)
     fp32 = fused.upsample_conv(conv, large)
@@ -572,15 +562,10 @@ def test_upsample_conv_goes_sub_pixel_in_bf16_from_the_size_threshold_up_only(mo
 
 @needs_onednn
 def test_upsample_conv_folds_a_mosa_layer_with_the_same_adapter_gradients(monkeypatch):
-    torch.manual_seed(0)
-    model = get_peft_model(_Stack(), MoSAConfig(r=2, target_modules=["0"]))
-    adapters = [p for p in model.parameters() if p.requires_grad]
-    for parameter in adapters:
-        nn.init.normal_(parameter, std=0.1)
-    layer = model.base_model.model.layers[0]
+    model, layer, adapters = _stack_with_mosa()
     x = torch.randn(2, 3, 6, 7, dtype=torch.float64)
     model.double()
-    calls = _count_subpixel_convs(monkeypatch)
+    calls = _count_applies(monkeypatch, fused._SubpixelConv)
     conv, weight = fused._single_conv(layer)
     out, grads = _with_gradients(fused.subpixel_upsample_conv(conv, weight, x), adapters)
     assert calls == [1]
@@ -597,7 +582,7 @@ def test_a_bf16_training_step_with_sub_pixel_decoder_levels_is_within_bf16_round
 ):
     model = tiny_model(kind).to(memory_format=torch.channels_last)
     batch = make_batch(model, height=64, width=64)
-    calls = _count_subpixel_convs(monkeypatch)
+    calls = _count_applies(monkeypatch, fused._SubpixelConv)
     monkeypatch.setattr(fused, "_SUBPIXEL_MIN_PIXELS", 4)
 
     def loss_and_grads():
