@@ -245,10 +245,10 @@ def broadcast_cat(parts: list[Tensor], layout: torch.memory_format) -> Tensor:
     return _BroadcastCat.apply(batch, layout, *(part.to(dtype) for part in parts))
 
 
+_SUBPIXEL_MIN_PIXELS = 64 * 64  # input pixels; smaller maps keep the plain ops (whole bf16 steps, bench/README.md)
 # Row s + 1 gives the upsampled sample 2i + s (s = -1..2) of a 1-D signal x as weights on x[i - 1], x[i], x[i + 1]
 # (bilinear, scale 2, align_corners=False): a 3-tap kernel over the upsampled signal is, for output phase p, the
 # 3-tap kernel ``w @ _UPSAMPLE_TAPS[p : p + 3]`` over the low-resolution one.
-_SUBPIXEL_MIN_PIXELS = 64 * 64  # input pixels; smaller maps keep the plain ops (whole bf16 steps, bench/README.md)
 _UPSAMPLE_TAPS = ((0.75, 0.25, 0.0), (0.25, 0.75, 0.0), (0.0, 0.75, 0.25), (0.0, 0.25, 0.75))
 
 
