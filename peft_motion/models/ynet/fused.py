@@ -278,8 +278,9 @@ _RING_SOURCE = (
 )
 
 
-def _interpolate_conv(x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
-    return F.conv2d(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False), weight, bias, padding=1)
+def _upsample2x(x: Tensor) -> Tensor:
+    """Y-Net's decoder upsampling, as the authors' code does it."""
+    return F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
 
 
 def _ring_bands(sources: list[Tensor], weight: Tensor, bias: Tensor | None) -> list[Tensor]:
@@ -287,7 +288,8 @@ def _ring_bands(sources: list[Tensor], weight: Tensor, bias: Tensor | None) -> l
     :data:`_RING_SOURCE`), in their dtype with autocast off."""
     with torch.autocast(weight.device.type, enabled=False):
         return [
-            _interpolate_conv(source, weight, bias)[:, :, rows, cols] for source, (rows, cols) in zip(sources, _RING)
+            F.conv2d(_upsample2x(source), weight, bias, padding=1)[:, :, rows, cols]
+            for source, (rows, cols) in zip(sources, _RING)
         ]
 
 
@@ -368,7 +370,7 @@ def upsample_conv(layer: nn.Module, x: Tensor) -> Tensor:
         or x.shape[2] * x.shape[3] < _SUBPIXEL_MIN_PIXELS
         or _compute_dtype(x) != torch.bfloat16
     ):
-        return layer(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
+        return layer(_upsample2x(x))
     return subpixel_upsample_conv(*single, x)
 
 
