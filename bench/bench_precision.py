@@ -13,13 +13,19 @@ every round so that all see the same machine state:
 The report gives seconds per step, samples per second, the ``bf16 / fp32`` speed-up, what the fusion gives in bf16
 (``fused x``) and what the kept heap gives (``heap x``), the step's FLOPs (``torch.utils.flop_counter``, counted once
 per case) as achieved GFLOP/s, and that as a fraction of the matmul peak of the same precision (``--gemm`` square
-matrices). One more bf16 step runs under a clock on its convolutions: ``conv s`` is its time in convolutions (forward,
-backward, oneDNN's fused conv + post-ops), ``conv %`` that share of the median bf16 step, and ``ceil %pk`` the share
-of the bf16 peak the step would reach if nothing but its convolutions took time (oneDNN's kernels at these shapes
-bound it). The peak is measured at the start and again in every round of every case, and the table is printed at the
+matrices). The peak is measured at the start and again in every round of every case, and the table is printed at the
 end against the best peak of the whole run, so that a moment when the shared machine was slow cannot inflate the
 shares. ``128x128`` is the TrajNet pretraining crop; ``256x256`` and ``416x512`` (a whole SDD scene at resize 0.25)
 the adaptation canvases.
+
+A second table says where the bf16 step's time goes. One more bf16 step runs under a clock on every op: ``conv s``
+is its time in convolutions (forward, backward, oneDNN's fused conv + post-ops), ``ceil %pk`` the share of the bf16
+peak the step would reach if nothing but its convolutions took time (oneDNN's kernels at these shapes bound it),
+``rest s`` its time in every other op and ``rest GB/s`` the bytes those ops name (their tensor arguments and outputs;
+views are free) per second of it, beside ``copy GB/s``, the best rate of a large tensor copy measured like the peak
+(read + write). ``35% rest s`` is what the rest may take for the median bf16 step to reach 35 % of the bf16 peak
+with everything else as it is: ``rest s`` less the step's distance to that target (negative: out of reach even with
+no other op).
 
     python bench/bench_precision.py [--models ynet ynet_mod] [--methods full mosa] [--sizes 128x128 256x256 416x512]
         [--layouts channels_last] [--batch 10] [--repeats 3] [--threads N] [--gemm 2048]
@@ -54,19 +60,47 @@ MODELS = {"ynet": (YNet, YNetConfig, ["encoder"]), "ynet_mod": (YNetMod, YNetMod
 CONVOLUTIONS = {"convolution", "convolution_backward", "_convolution_pointwise"}  # aten's and oneDNN's fused one
 
 
-class ConvolutionClock(TorchDispatchMode):
-    """Wall seconds spent in the convolutions (forward, backward, oneDNN's fused forward) run under it."""
+def _named_bytes(values) -> int:
+    """Bytes of the tensors among ``values`` (an op's arguments or outputs), each counted at most at its storage's."""
+    tensors = [v for v in values if isinstance(v, torch.Tensor)]
+    tensors += [t for v in values if isinstance(v, (list, tuple)) for t in v if isinstance(t, torch.Tensor)]
+    return sum(min(t.numel() * t.element_size(), t.untyped_storage().nbytes()) for t in tensors)
+
+
+class StepClock(TorchDispatchMode):
+    """Wall seconds of the ops run under it, split into convolutions (forward, backward, oneDNN's fused forward) and
+    the rest, with the bytes the rest name (arguments and outputs; views skipped)."""
 
     def __init__(self):
         super().__init__()
-        self.seconds = 0.0
+        self.conv_seconds = self.rest_seconds = 0.0
+        self.rest_bytes = 0
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
         start = time.perf_counter()
-        out = func(*args, **(kwargs or {}))
+        out = func(*args, **kwargs)
+        seconds = time.perf_counter() - start
         if func.overloadpacket.__name__ in CONVOLUTIONS:
-            self.seconds += time.perf_counter() - start
+            self.conv_seconds += seconds
+        elif not func.is_view:
+            self.rest_seconds += seconds
+            outputs = out if isinstance(out, (list, tuple)) else (out,)
+            self.rest_bytes += _named_bytes([*args, *kwargs.values()]) + _named_bytes(outputs)
         return out
+
+
+def copy_bandwidth(nbytes: int = 256 * 2**20, repeats: int = 5) -> float:
+    """Best GB/s (bytes read + written) of copying an ``nbytes`` tensor into another, over ``repeats`` copies."""
+    src = torch.rand(nbytes // 4)
+    dst = torch.empty_like(src)
+    dst.copy_(src)
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        dst.copy_(src)
+        best = min(best, time.perf_counter() - start)
+    return 2 * src.numel() * src.element_size() / best / 1e9
 
 
 def matmul_peak(size: int, dtype: torch.dtype, repeats: int = 20, warmup: int = 3) -> float:
@@ -113,8 +147,8 @@ def step(model, optimizer, batch, variant: str) -> None:
 
 
 def time_case(model_name, method, height, width, layout, batch_size, repeats, peak: dict, gemm: int) -> dict:
-    """Median seconds per step of each variant, and the step's FLOPs; raises ``peak`` (GFLOP/s per precision) to
-    the best matmul rate seen in the rounds."""
+    """Median seconds per step of each variant, the step's FLOPs and the clocked bf16 step's split; raises ``peak``
+    (GFLOP/s per precision, GB/s for ``copy``) to the best rates seen in the rounds."""
     model, optimizer = build(model_name, method, layout)
     batch = make_batch(model.config, batch_size, height, width)
     with FlopCounterMode(display=False) as counter:
@@ -138,11 +172,13 @@ def time_case(model_name, method, height, width, layout, batch_size, repeats, pe
                 seconds.clear()
         for precision, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
             peak[precision] = max(peak[precision], matmul_peak(gemm, dtype, repeats=3, warmup=1))
+        peak["copy"] = max(peak["copy"], copy_bandwidth(repeats=2))
     with keep_freed_memory():
         step(model, optimizer, batch, "bf16")  # the heap grows back after the round's trim
-        with ConvolutionClock() as clock:
+        with StepClock() as clock:
             step(model, optimizer, batch, "bf16")
-    return {"flops": flops, "bf16 conv": clock.seconds, **{v: statistics.median(t) for v, t in times.items()}}
+    split = {"conv s": clock.conv_seconds, "rest s": clock.rest_seconds, "rest bytes": clock.rest_bytes}
+    return {"flops": flops, **split, **{v: statistics.median(t) for v, t in times.items()}}
 
 
 def main(argv=None) -> None:
@@ -159,9 +195,14 @@ def main(argv=None) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     print(f"threads {torch.get_num_threads()}, native bf16: {native_bf16('cpu')}")
-    peak = {"fp32": matmul_peak(args.gemm, torch.float32), "bf16": matmul_peak(args.gemm, torch.bfloat16)}
+    peak = {
+        "fp32": matmul_peak(args.gemm, torch.float32),
+        "bf16": matmul_peak(args.gemm, torch.bfloat16),
+        "copy": copy_bandwidth(),
+    }
     print(
-        f"matmul peak at the start ({args.gemm}^2): fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s"
+        f"matmul peak at the start ({args.gemm}^2): fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s;"
+        f" copy {peak['copy']:.1f} GB/s"
     )
     rows = []
     for model_name in args.models:
@@ -170,25 +211,37 @@ def main(argv=None) -> None:
                 height, width = (int(v) for v in size.split("x"))
                 for layout in args.layouts:
                     r = time_case(model_name, method, height, width, layout, args.batch, args.repeats, peak, args.gemm)
-                    rows.append((model_name, method, size, layout, r))
+                    rows.append((f"{model_name:<9}{method:<7}{size:<9}{layout:<15}", r))
                     print(f"measured {model_name} {method} {size} {layout}", file=sys.stderr, flush=True)
-    print(f"matmul peak, best over the run: fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s")
     print(
-        f"{'model':<9}{'method':<7}{'canvas':<9}{'layout':<15}{'GFLOP':>7}"
-        f"{'fp32 s':>9}{'bf16 s':>9}{'fp32 /s':>9}{'bf16 /s':>9}{'bf16 x':>8}{'fp32 %pk':>10}{'bf16 %pk':>10}"
-        f"{'plain s':>9}{'fused x':>9}{'glibc s':>9}{'heap x':>8}{'conv s':>8}{'conv %':>8}{'ceil %pk':>10}"
+        f"matmul peak, best over the run: fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s;"
+        f" copy {peak['copy']:.1f} GB/s"
     )
-    for model_name, method, size, layout, r in rows:
+    case = f"{'model':<9}{'method':<7}{'canvas':<9}{'layout':<15}"
+    print(
+        f"{case}{'GFLOP':>7}{'fp32 s':>9}{'bf16 s':>9}{'fp32 /s':>9}{'bf16 /s':>9}{'bf16 x':>8}{'fp32 %pk':>10}"
+        f"{'bf16 %pk':>10}{'plain s':>9}{'fused x':>9}{'glibc s':>9}{'heap x':>8}"
+    )
+    for label, r in rows:
         gflop = r["flops"] / 1e9
         print(
-            f"{model_name:<9}{method:<7}{size:<9}{layout:<15}{gflop:>7.0f}"
-            f"{r['fp32']:>9.3f}{r['bf16']:>9.3f}{args.batch / r['fp32']:>9.2f}{args.batch / r['bf16']:>9.2f}"
-            f"{r['fp32'] / r['bf16']:>8.2f}{100 * gflop / r['fp32'] / peak['fp32']:>9.1f}%"
-            f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%"
-            f"{r['bf16 plain']:>9.3f}{r['bf16 plain'] / r['bf16']:>9.2f}"
+            f"{label}{gflop:>7.0f}{r['fp32']:>9.3f}{r['bf16']:>9.3f}{args.batch / r['fp32']:>9.2f}"
+            f"{args.batch / r['bf16']:>9.2f}{r['fp32'] / r['bf16']:>8.2f}{100 * gflop / r['fp32'] / peak['fp32']:>9.1f}%"
+            f"{100 * gflop / r['bf16'] / peak['bf16']:>9.1f}%{r['bf16 plain']:>9.3f}{r['bf16 plain'] / r['bf16']:>9.2f}"
             f"{r['bf16 glibc']:>9.3f}{r['bf16 glibc'] / r['bf16']:>8.2f}"
-            f"{r['bf16 conv']:>8.3f}{100 * r['bf16 conv'] / r['bf16']:>7.0f}%"
-            f"{100 * gflop / r['bf16 conv'] / peak['bf16']:>9.1f}%"
+        )
+    print("where the bf16 step's time goes (one clocked step):")
+    print(
+        f"{case}{'bf16 s':>9}{'conv s':>8}{'ceil %pk':>10}{'rest s':>8}{'rest GB':>9}{'rest GB/s':>11}{'copy GB/s':>11}"
+        f"{'35% rest s':>12}"
+    )
+    for label, r in rows:
+        gflop = r["flops"] / 1e9
+        budget = r["rest s"] - (r["bf16"] - gflop / (0.35 * peak["bf16"]))
+        print(
+            f"{label}{r['bf16']:>9.3f}{r['conv s']:>8.3f}{100 * gflop / r['conv s'] / peak['bf16']:>9.1f}%"
+            f"{r['rest s']:>8.3f}{r['rest bytes'] / 1e9:>9.2f}{r['rest bytes'] / 1e9 / r['rest s']:>11.1f}"
+            f"{peak['copy']:>11.1f}{budget:>12.3f}"
         )
 
 

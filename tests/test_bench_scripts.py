@@ -91,24 +91,26 @@ def test_bench_data_reads_a_generated_sdd_tree_cold_and_cached(generated_sdd):
     assert re.search(r"^whole-scene batches of 8 .*samples/s", out, re.MULTILINE), out
 
 
-def test_bench_precision_reports_fp32_and_bf16_with_the_matmul_peak():
+def test_bench_precision_reports_fp32_and_bf16_with_the_matmul_peak_and_where_the_bf16_step_goes():
     out = run_bench(
         "bench_precision.py", "--sizes", "32x32", "--batch", "1", "--repeats", "1", "--gemm", "128", "--threads", "1"
     )
-    assert re.search(r"matmul peak at the start \(128\^2\): fp32 \d+ GFLOP/s, bf16 \d+ GFLOP/s", out)
-    assert re.search(r"matmul peak, best over the run: fp32 \d+ GFLOP/s, bf16 \d+ GFLOP/s", out)
-    rows = [row.split() for row in out.splitlines() if row.startswith(("ynet ", "ynet_mod "))]
-    assert [(row[0], row[1]) for row in rows] == [
-        ("ynet", "full"),
-        ("ynet", "mosa"),
-        ("ynet_mod", "full"),
-        ("ynet_mod", "mosa"),
-    ]
-    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-8].endswith("%") for row in rows)  # bf16 %pk
-    assert all(float(value) > 0 for row in rows for value in row[-7:-3])  # bf16 plain ops, glibc malloc: s and ratio
-    for row in rows:  # the bf16 step's time in convolutions, its share, and the convolutions-only ceiling
-        conv_seconds, conv_share, ceiling = float(row[-3]), float(row[-2].rstrip("%")), float(row[-1].rstrip("%"))
-        assert 0 < conv_seconds and 0 < conv_share < 150 and ceiling > float(row[-8].rstrip("%"))
+    peak = r"fp32 \d+ GFLOP/s, bf16 \d+ GFLOP/s; copy \d+\.\d GB/s"
+    assert re.search(rf"matmul peak at the start \(128\^2\): {peak}", out), out
+    assert re.search(rf"matmul peak, best over the run: {peak}", out), out
+    speed, split = out.split("where the bf16 step's time goes (one clocked step):")
+    cases = [("ynet", "full"), ("ynet", "mosa"), ("ynet_mod", "full"), ("ynet_mod", "mosa")]
+    rows = [row.split() for row in speed.splitlines() if row.startswith(("ynet ", "ynet_mod "))]
+    assert [(row[0], row[1]) for row in rows] == cases
+    assert all(float(row[5]) > 0 and float(row[6]) > 0 and row[-5].endswith("%") for row in rows)  # bf16 %pk
+    assert all(float(value) > 0 for row in rows for value in row[-4:])  # bf16 plain ops, glibc malloc: s and ratio
+    splits = [row.split() for row in split.splitlines() if row.startswith(("ynet ", "ynet_mod "))]
+    assert [(row[0], row[1]) for row in splits] == cases
+    for row, speed_row in zip(splits, rows):
+        bf16, conv, ceiling, rest, rest_gb, rest_rate, copy_rate, budget = row[4:]
+        assert bf16 == speed_row[6] and 0 < float(conv) and 0 < float(ceiling.rstrip("%"))  # one step: noisy
+        assert 0 < float(rest) and 0 < float(rest_gb) and 0 < float(rest_rate) and 0 < float(copy_rate)
+        assert float(budget) < float(rest)  # at this canvas no step reaches 35 % of the peak
 
 
 def test_bench_protocol_splits_an_adaptation_run_into_phases_for_each_validation_metric(tiny_experiment, monkeypatch):
