@@ -331,8 +331,9 @@ class _SubpixelConv(torch.autograd.Function):
             (x.shape[0], kernel.shape[0], *x.shape[2:]), dtype=grad.dtype, device=grad.device, memory_format=_layout(x)
         )
         grad_y.unflatten(1, (2, 2, weight.shape[0])).copy_(_phases_of(grad))
-        grad_y[:, :, [0, -1]] = 0  # those outputs are the ring's
-        grad_y[:, :, :, [0, -1]] = 0
+        for edge in (0, -1):  # those outputs are the ring's; basic indexing: a fill, not an index_put
+            grad_y[:, :, edge] = 0
+            grad_y[:, :, :, edge] = 0
         grad_x, grad_kernel, grad_kernel_bias = torch.ops.aten.convolution_backward(
             grad_y, x, kernel, None if bias is None else [kernel.shape[0]], [1, 1], [1, 1], [1, 1], False, [0, 0],
             1, [needs_x, needs_kernel, needs_kernel_bias],
