@@ -6,6 +6,7 @@ import torch.nn.functional as F
 from ynet_testing import make_batch, tiny_model
 
 from peft_motion.models.ynet.heatmaps import crop_heatmaps, distance_template, gaussian_template
+from peft_motion.models.ynet.modeling_ynet import waypoint_pyramid
 
 
 def test_forward_without_future_returns_goal_logits_only(kind):
@@ -283,3 +284,16 @@ def test_channels_last_model_runs_every_conv_in_that_layout_with_the_same_result
 
 def test_default_layout_is_contiguous(kind):
     assert tiny_model(kind).memory_format == torch.contiguous_format
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last])
+def test_waypoint_pyramid_averages_blocks_of_powers_of_two_into_the_requested_layout(channels, layout):
+    maps = torch.rand(2, channels, 64, 32, dtype=torch.float64)
+    levels = waypoint_pyramid(maps, 4, layout)
+    assert len(levels) == 4
+    for i, level in enumerate(levels):
+        blocks = maps.unflatten(2, (-1, 2**i)).unflatten(4, (-1, 2**i))  # (B, C, H / 2^i, 2^i, W / 2^i, 2^i)
+        assert torch.allclose(level, blocks.mean((3, 5)), rtol=0, atol=1e-12)
+        # the strides themselves: a one-channel map is "contiguous" in both layouts, with different strides
+        assert level.stride() == torch.empty(level.shape, memory_format=layout).stride(), (i, level.stride())

@@ -469,6 +469,15 @@ def test_broadcast_cat_promotes_dtypes_as_cat_does_and_is_plain_inside_plain_ops
     assert calls == [1]
 
 
+def test_compute_dtype_is_what_autocast_casts_a_convolution_input_to():
+    x32, x64, x16 = torch.ones(1), torch.ones(1, dtype=torch.float64), torch.ones(1, dtype=torch.bfloat16)
+    assert [fused.compute_dtype(x) for x in (x32, x64, x16)] == [torch.float32, torch.float64, torch.bfloat16]
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert [fused.compute_dtype(x) for x in (x32, x64, x16)] == [torch.bfloat16, torch.float64, torch.bfloat16]
+        conv = torch.nn.Conv2d(1, 1, 1)
+        assert conv(torch.ones(1, 1, 2, 2)).dtype == fused.compute_dtype(x32)  # autocast's own choice
+
+
 def test_broadcast_cat_builds_its_output_on_the_parts_device():
     parts = [torch.empty(1, 2, 4, 4, device="meta"), torch.empty(3, 5, 4, 4, device="meta", requires_grad=True)]
     out = fused.broadcast_cat(parts, torch.channels_last)

@@ -57,3 +57,33 @@ def test_precision_values_are_checked_and_auto_resolves():
     assert resolve_precision("auto") == ("bf16" if native_bf16("cpu") else "fp32")
     assert resolve_precision("fp32") == "fp32"
     assert isinstance(autocast("fp32"), type(autocast(None)))
+
+
+@pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last])
+def test_encoder_inputs_are_cast_once_to_what_autocast_gives_the_first_convs(kind, layout):
+    model = tiny_model(kind).to(memory_format=layout)
+    batch = make_batch(model)
+    scene, maps = batch["scene"][:1], batch["observed_maps"]
+    seen = []
+    first_convs = [model.encoder.stages[0][0]] if kind == "ynet" else [
+        model.encoder.scene_stages[0][0], model.encoder.motion_stages[0][0]
+    ]  # fmt: skip
+    for conv in first_convs:
+        conv.register_forward_pre_hook(lambda module, args: seen.append(args[0]))
+    with autocast("bf16"):
+        features = model.encode(scene, maps)
+    # the authors' order: the inputs (concatenated for Y-Net) in the layout, in float32; autocast casts in the conv
+    if kind == "ynet":
+        expected_inputs = [torch.cat([scene.expand(len(maps), -1, -1, -1), maps], dim=1)]
+    else:
+        expected_inputs = [scene, maps]
+    assert len(seen) == len(expected_inputs)
+    for got, expected in zip(seen, expected_inputs):
+        assert got.dtype == torch.bfloat16 and got.is_contiguous(memory_format=layout)
+        assert torch.equal(got, expected.to(torch.bfloat16))
+    with torch.autocast("cpu", dtype=torch.bfloat16), torch.no_grad():
+        fp32_inputs = [x.contiguous(memory_format=layout) for x in expected_inputs]
+        reference = model.encoder(*fp32_inputs)
+    assert all(torch.equal(f, r) for f, r in zip(features, reference))  # bit for bit
+    assert model.encode(scene, maps)[0].dtype == torch.float32  # no autocast: no cast

@@ -121,15 +121,22 @@ def conv_relu(
     return _ConvReLU.apply(x, weight, bias, add, geometry)
 
 
-def _compute_dtype(like: Tensor) -> torch.dtype:
-    """The dtype a CPU convolution of ``like`` computes in: autocast's, else ``like``'s."""
-    return torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else like.dtype
+_AUTOCAST_CASTS = (torch.float32, torch.float16, torch.bfloat16)  # float64 stays float64 under autocast
+
+
+def compute_dtype(like: Tensor) -> torch.dtype:
+    """The dtype a convolution of ``like`` computes in: autocast's where it casts ``like`` (a floating tensor other
+    than float64 on a device with autocast on), else ``like``'s."""
+    device = like.device.type
+    if device in ("cpu", "cuda") and torch.is_autocast_enabled(device) and like.dtype in _AUTOCAST_CASTS:
+        return torch.get_autocast_dtype(device)
+    return like.dtype
 
 
 def _fused_arguments(conv: nn.Conv2d, like: Tensor, *tensors: Tensor | None) -> tuple[list, tuple]:
-    """``tensors`` in the dtype the fused call computes in (:func:`_compute_dtype`; None stays None), and
+    """``tensors`` in the dtype the fused call computes in (:func:`compute_dtype`; None stays None), and
     ``conv``'s geometry as the oneDNN op takes it."""
-    dtype = _compute_dtype(like)
+    dtype = compute_dtype(like)
     cast = [None if tensor is None else tensor.to(dtype) for tensor in tensors]
     return cast, (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
 
@@ -369,7 +376,7 @@ def upsample_conv(layer: nn.Module, x: Tensor) -> Tensor:
         or not _fusable(single[0], x)
         or not _is_plain_3x3(single[0])
         or x.shape[2] * x.shape[3] < _SUBPIXEL_MIN_PIXELS
-        or _compute_dtype(x) != torch.bfloat16
+        or compute_dtype(x) != torch.bfloat16
     ):
         return layer(_upsample2x(x))
     return subpixel_upsample_conv(*single, x)

@@ -22,6 +22,7 @@ from .configuration_ynet import YNetConfig, YNetModConfig
 from .fused import (
     bce_with_logits,
     broadcast_cat,
+    compute_dtype,
     conv_cat_relu,
     conv_relu,
     has_hooks,
@@ -213,9 +214,21 @@ class YNetPrediction(ModelOutput):
     goal_logits: Tensor | None = None
 
 
-def waypoint_pyramid(maps: Tensor, num_levels: int) -> list[Tensor]:
-    """``maps`` avg-pooled by ``2**i`` for ``i = 0..num_levels-1`` (the trajectory decoder's conditioning)."""
-    return [maps] + [F.avg_pool2d(maps, kernel_size=2**i, stride=2**i) for i in range(1, num_levels)]
+def waypoint_pyramid(
+    maps: Tensor, num_levels: int, memory_format: torch.memory_format = torch.contiguous_format
+) -> list[Tensor]:
+    """``maps`` avg-pooled by ``2**i`` for ``i = 0..num_levels-1`` (the trajectory decoder's conditioning), each
+    level then converted to ``memory_format``. Pooled in ``maps``' own layout (NCHW from :meth:`distance_maps`):
+    over channels_last strides torch's kernel vectorises over the channels, which these one-per-waypoint maps do
+    not fill (4x slower for one waypoint at 416x512)."""
+    levels = [maps] + [F.avg_pool2d(maps, kernel_size=2**i, stride=2**i) for i in range(1, num_levels)]
+    return [level.to(memory_format=memory_format) for level in levels]
+
+
+def _conv_inputs(*inputs: Tensor) -> list[Tensor]:
+    """``inputs`` in the dtype their first convolutions compute in (bf16 under a bf16 autocast), cast before the
+    layout copy: a dense cast, then a copy of the smaller dtype, instead of the fp32 copy and autocast's cast."""
+    return [x.to(compute_dtype(x)) for x in inputs]
 
 
 def _tuner_layers(model: nn.Module) -> list[tuple[str, nn.Module]]:
@@ -385,9 +398,7 @@ class YNetPreTrainedModel(PreTrainedModel):
     ) -> Tensor:
         """Trajectory-decoder logits ``(B, pred_len, H, W)`` conditioned on waypoints ``(B, n_waypoints, 2)``;
         ``cache`` (``traj_decoder.skip_cache(features)``) skips re-convolving the features for each waypoint set."""
-        # .to, not .contiguous: a one-channel map counts as contiguous in both layouts and would keep NCHW strides
-        maps = self.distance_maps(waypoints_xy, features[0]).to(memory_format=self.memory_format)
-        pyramid = waypoint_pyramid(maps, len(features))
+        pyramid = waypoint_pyramid(self.distance_maps(waypoints_xy, features[0]), len(features), self.memory_format)
         if cache is not None:
             return self.traj_decoder.forward_cached(features, cache, pyramid)
         return self.traj_decoder(features, pyramid)
@@ -512,8 +523,8 @@ class YNet(YNetPreTrainedModel):
         return YNetEncoder(config.semantic_classes + config.obs_len, config.encoder_channels)
 
     def encode(self, scene: Tensor, observed_maps: Tensor) -> list[Tensor]:
-        scene = scene.expand(observed_maps.shape[0], -1, -1, -1)
-        return self.encoder(torch.cat([scene, observed_maps], dim=1).to(memory_format=self.memory_format))
+        """The encoder over ``[scene, observed_maps]``, written once in the model's layout (:func:`_conv_inputs`)."""
+        return self.encoder(broadcast_cat(_conv_inputs(scene, observed_maps), self.memory_format))
 
 
 class YNetMod(YNetPreTrainedModel):
@@ -527,5 +538,6 @@ class YNetMod(YNetPreTrainedModel):
         return YNetModEncoder(config.semantic_classes, config.obs_len, config.encoder_channels, config.n_fusion)
 
     def encode(self, scene: Tensor, observed_maps: Tensor) -> list[Tensor]:
+        """The two branches over ``scene`` and ``observed_maps`` in the model's layout (:func:`_conv_inputs`)."""
         layout = self.memory_format
-        return self.encoder(scene.to(memory_format=layout), observed_maps.to(memory_format=layout))
+        return self.encoder(*(x.to(memory_format=layout) for x in _conv_inputs(scene, observed_maps)))
