@@ -220,7 +220,7 @@ def waypoint_pyramid(
     """``maps`` avg-pooled by ``2**i`` for ``i = 0..num_levels-1`` (the trajectory decoder's conditioning), each
     level then converted to ``memory_format``. Pooled in ``maps``' own layout (NCHW from :meth:`distance_maps`):
     over channels_last strides torch's kernel vectorises over the channels, which these one-per-waypoint maps do
-    not fill (4x slower for one waypoint at 416x512)."""
+    not fill (17 against 5 ms for one waypoint at 10x416x512)."""
     levels = [maps] + [F.avg_pool2d(maps, kernel_size=2**i, stride=2**i) for i in range(1, num_levels)]
     return [level.to(memory_format=memory_format) for level in levels]
 
