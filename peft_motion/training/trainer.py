@@ -9,6 +9,7 @@ processes; nothing here is specific to one process.
 """
 
 import math
+import os
 
 import numpy as np
 import torch
@@ -265,6 +266,34 @@ class MotionTrainer(Trainer):
             self.args.label_names = ["future"]
             self.label_names = ["future"]
 
+    def _load_best_model(self) -> None:
+        """The Trainer's reload of the best checkpoint, with two differences: a PEFT model gets every adapter back
+        (PEFT saves a non-default adapter in ``checkpoint-N/<name>/``, where the stock Trainer does not look), and a
+        checkpoint without the weights is a ``FileNotFoundError``, not a warning that leaves the last weights."""
+        from peft import PeftModel
+
+        checkpoint = self.state.best_model_checkpoint
+        if self.is_deepspeed_enabled or self.is_fsdp_enabled:
+            return super()._load_best_model()
+        if isinstance(self.model, PeftModel):
+            return load_adapters(self.model, checkpoint)
+        if not any(os.path.isfile(os.path.join(checkpoint, name)) for name in _MODEL_WEIGHT_FILES):
+            raise FileNotFoundError(
+                f"best checkpoint {checkpoint}: none of {list(_MODEL_WEIGHT_FILES)} found; cannot restore the best "
+                "model (with several nodes, set save_on_each_node=True)"
+            )
+        return super()._load_best_model()
+
+    def _load_from_checkpoint(self, resume_from_checkpoint, model=None) -> None:
+        """The Trainer's resume, but a PEFT model gets every adapter back and keeps its active adapters (the stock
+        Trainer activates the first one alone)."""
+        from peft import PeftModel
+
+        model = self.model if model is None else model
+        if isinstance(model, PeftModel) and not (self.is_deepspeed_enabled or self.is_fsdp_enabled):
+            return load_adapters(model, resume_from_checkpoint)
+        return super()._load_from_checkpoint(resume_from_checkpoint, model)
+
     def get_train_dataloader(self):
         if self.batching == "random":
             return super().get_train_dataloader()
@@ -432,6 +461,34 @@ class MotionTrainer(Trainer):
         batches = len(self.train_dataset) / per_step
         batches = math.floor(batches) if self.args.dataloader_drop_last else math.ceil(batches)
         return max(batches // self.args.gradient_accumulation_steps, 1)
+
+
+_MODEL_WEIGHT_FILES = (
+    "model.safetensors",
+    "pytorch_model.bin",
+    "model.safetensors.index.json",
+    "pytorch_model.bin.index.json",
+)
+_ADAPTER_WEIGHT_FILES = ("adapter_model.safetensors", "adapter_model.bin")
+
+
+def load_adapters(model, folder) -> None:
+    """Load the weights of every adapter of the PEFT ``model`` from ``folder``, as its ``save_pretrained`` wrote it
+    (``default`` at the top, any other adapter in ``<name>/``). Active adapters and trainability stay as they are;
+    a missing adapter raises ``FileNotFoundError`` before anything is loaded."""
+    folders = {name: folder if name == "default" else os.path.join(folder, name) for name in model.peft_config}
+    missing = {
+        name: path
+        for name, path in folders.items()
+        if not any(os.path.isfile(os.path.join(path, file)) for file in _ADAPTER_WEIGHT_FILES)
+    }
+    if missing:
+        raise FileNotFoundError(
+            f"checkpoint {folder}: no weights of adapter(s) {', '.join(map(repr, missing))} (expected "
+            f"{_ADAPTER_WEIGHT_FILES[0]} in {', '.join(missing.values())}); cannot restore the model"
+        )
+    for name, path in folders.items():
+        model.load_adapter(path, adapter_name=name)  # an existing adapter: its weights only
 
 
 def _is_planner_batch(inputs) -> bool:

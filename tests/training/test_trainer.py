@@ -1,5 +1,8 @@
 """MotionTrainer on a tiny real Y-Net: schedules, selection on validation ADE, resume, PEFT, determinism."""
 
+import shutil
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -159,6 +162,26 @@ def test_interrupted_training_resumes_from_checkpoint_to_the_same_weights(tiny_s
     resumed = _trainer(config, data, tmp_path / "run", **plain)
     resumed.train(resume_from_checkpoint=True)
     assert resumed.state.global_step == reference.state.global_step
+    for (name, a), b in zip(reference.model.state_dict().items(), resumed.model.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=name)
+
+
+def test_two_active_adapters_resume_from_checkpoint_to_the_same_weights(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    plain = {"eval_strategy": "no", "load_best_model_at_end": False}
+    adapters = ("cyclist", "pedestrian")
+
+    def run(out, callbacks=()):
+        trainer, _ = _named_adapter_trainer(config, data, out, adapters, callbacks, epochs=2, **plain)
+        return trainer
+
+    reference = run(tmp_path / "reference")
+    reference.train()
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path / "run", [_Interrupt()]).train()
+    resumed = run(tmp_path / "run")
+    resumed.train(resume_from_checkpoint=True)
+    assert resumed.model.active_adapters == list(adapters)
     for (name, a), b in zip(reference.model.state_dict().items(), resumed.model.state_dict().values()):
         torch.testing.assert_close(a, b, msg=name)
 
@@ -325,3 +348,72 @@ def test_train_evaluate_and_predict_keep_freed_memory_unless_told_not_to(tiny_se
     assert {event for event, _ in seen} == {"step", "evaluate", "predict"}
     assert all(active == keep for _, active in seen)
     assert not memory.keeping_freed_memory()  # the heap is given back after each call
+
+
+class _WeightSnapshots(TrainerCallback):
+    """The trainable weights at each evaluation, by global step."""
+
+    def __init__(self):
+        self.weights = {}
+
+    def on_evaluate(self, args, state, control, model=None, **kwargs):
+        trainable = {n: p.detach().clone() for n, p in model.named_parameters() if p.requires_grad}
+        self.weights[state.global_step] = trainable
+
+
+def _named_adapter_trainer(config, data, out, adapters, callbacks=(), epochs=4, **arguments):
+    """A MoSA model with ``adapters`` (all active and trained) whose second of four validations scores best."""
+    from peft_motion import MoSAConfig, prepare_for_adaptation
+
+    model, _ = prepare_for_adaptation(new_model(config), "mosa", r=2, adapter_name=adapters[0], verbose=False)
+    for name in adapters[1:]:
+        model.add_adapter(name, MoSAConfig(r=2))
+    model.base_model.set_adapter(list(adapters))
+    snapshots = _WeightSnapshots()
+    trainer = _trainer(config, data, out, model=model, epochs=epochs, callbacks=[snapshots, *callbacks], **arguments)
+    scores = iter([3.0, 1.0, 2.0, 4.0])  # 8 windows / batch 4: evaluations at steps 2, 4, 6, 8; step 4 is best
+    trainer.compute_metrics = lambda prediction: {"min_ade_5": next(scores)}
+    return trainer, snapshots
+
+
+@pytest.mark.parametrize("adapters", [("cyclist",), ("cyclist", "pedestrian")])
+def test_named_adapters_end_on_the_best_evaluations_weights(tiny_setup, tmp_path, adapters):
+    config, data = tiny_setup
+    trainer, snapshots = _named_adapter_trainer(config, data, tmp_path, adapters)
+    trainer.train()
+    assert sorted(snapshots.weights) == [2, 4, 6, 8]
+    assert trainer.state.best_model_checkpoint.endswith("checkpoint-4")
+    final = {n: p.detach() for n, p in trainer.model.named_parameters() if p.requires_grad}
+    assert {n.rsplit(".", 1)[-1] for n in final if ".mosa_" in n} == set(adapters)  # every adapter still trains
+    assert final.keys() == snapshots.weights[4].keys()
+    best, last = snapshots.weights[4], snapshots.weights[8]
+    assert any(not torch.equal(best[n], last[n]) for n in best)  # the last evaluation's weights are others
+    for name, value in final.items():
+        torch.testing.assert_close(value, best[name], rtol=0, atol=0, msg=name)
+
+
+class _RemoveFromCheckpoint(TrainerCallback):
+    def __init__(self, step, name):
+        self.step, self.name = step, name
+
+    def on_save(self, args, state, control, **kwargs):
+        if state.global_step == self.step:
+            path = Path(args.output_dir) / f"checkpoint-{self.step}" / self.name
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+def test_a_best_checkpoint_without_an_adapters_weights_is_an_error(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    lose = _RemoveFromCheckpoint(4, "pedestrian")
+    trainer, _ = _named_adapter_trainer(config, data, tmp_path, ("cyclist", "pedestrian"), [lose])
+    with pytest.raises(FileNotFoundError, match=r"checkpoint-4: no weights of adapter\(s\) 'pedestrian'"):
+        trainer.train()
+
+
+def test_a_best_checkpoint_without_the_models_weights_is_an_error(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    trainer = _trainer(config, data, tmp_path, callbacks=[_RemoveFromCheckpoint(2, "model.safetensors")])
+    scores = iter([1.0, 2.0])
+    trainer.compute_metrics = lambda prediction: {"min_ade_5": next(scores)}
+    with pytest.raises(FileNotFoundError, match=r"best checkpoint .*checkpoint-2: none of"):
+        trainer.train()
