@@ -32,6 +32,8 @@ __all__ = [
 BATCHINGS = ("random", "scene")
 LR_SCHEDULES = ("constant", "step", "one_cycle")
 """``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
+_DEFAULT_OPTIM = TrainingArguments.__dataclass_fields__["optim"].default
+_DEFAULT_SCHEDULE = {"lr_scheduler_type": TrainingArguments.__dataclass_fields__["lr_scheduler_type"].default}
 VALIDATION_METRICS = ("ade", "fde")
 """What the per-epoch validation measures: whole trajectories (``ade``, the authors') or the sampled goals only."""
 
@@ -54,8 +56,11 @@ def motion_training_arguments(
     """TrainingArguments for the paper's protocol.
 
     Evaluates and checkpoints once per epoch and, when ``evaluate``, keeps the checkpoint with the lowest
-    validation ``min_ade_{num_samples}`` (reloaded at the end). Runs on CPU when no GPU is visible.
-    ``overrides`` go to ``TrainingArguments`` unchanged.
+    validation ``min_ade_{num_samples}`` (reloaded at the end). No gradient clipping (``max_grad_norm=0``, the
+    authors' training; transformers' default clips at 1) and no weight decay. ``optim`` and ``lr_scheduler_type``
+    are left at transformers' defaults, so that :class:`MotionTrainer` trains with Adam and its ``lr_schedule``.
+    Runs on CPU when no GPU is visible. ``overrides`` go to ``TrainingArguments`` unchanged and win over all of
+    these (e.g. ``max_grad_norm=1.0``, ``optim="sgd"``, ``metric_for_best_model="min_fde_20"``).
     """
     per_epoch = "epoch" if evaluate else "no"
     arguments = {
@@ -65,6 +70,7 @@ def motion_training_arguments(
         "per_device_train_batch_size": batch_size,
         "per_device_eval_batch_size": batch_size,
         "weight_decay": 0.0,
+        "max_grad_norm": 0.0,
         "seed": seed,
         "eval_strategy": per_epoch,
         "save_strategy": "epoch",
@@ -175,7 +181,10 @@ class MotionTrainer(Trainer):
     Args:
         num_samples: K, the goals sampled per agent at evaluation (the paper's top-20).
         num_rounds: sampling rounds averaged per evaluation (the authors test with 3).
-        lr_schedule: one of ``LR_SCHEDULES``.
+        lr_schedule: one of ``LR_SCHEDULES``; ``None`` (the default) means ``constant``, unless the arguments set
+            transformers' own schedule (``lr_scheduler_type`` other than its default ``linear``, ``warmup_steps``
+            or ``lr_scheduler_kwargs``): then the Trainer's schedule is used (``self.lr_schedule`` is ``None``).
+            Setting both is refused.
         lr_milestones: epochs (fractions allowed) after which ``step`` multiplies the rate by ``lr_gamma``.
         lr_gamma: the step-decay factor.
         channels_last: run a Y-Net in the channels_last memory layout (``None``: on CPU, where oneDNN convs are ~25%
@@ -196,7 +205,12 @@ class MotionTrainer(Trainer):
             step instead of going back to the system, and no step pays page faults for its large tensors again
             (bf16 steps 1.05-1.48x faster on the 2-core AMX machine, ``bench/bench_precision.py``). The heap is
             trimmed when the call returns. No effect off glibc or when the environment sets glibc's malloc options.
-        *args, **kwargs: as ``transformers.Trainer``; the optimizer defaults to Adam (the paper's).
+        *args, **kwargs: as ``transformers.Trainer``. The optimizer is Adam (the paper's, with the arguments'
+            ``learning_rate``, ``weight_decay``, ``adam_beta1/2`` and ``adam_epsilon``) while ``args.optim`` is left
+            at transformers' default (``adamw_torch_fused``; name ``adamw_torch`` for AdamW); any other ``optim``,
+            ``optimizers`` or ``optimizer_cls_and_kwargs`` is used as given. ``max_grad_norm`` (clipping) and
+            ``seed`` / ``data_seed`` (the evaluation's draws, the batch order) are the arguments'; the selection
+            metric is checked against what the evaluation reports.
     """
 
     # The loss is a per-batch mean: let the Trainer divide it by the accumulation steps.
@@ -207,7 +221,7 @@ class MotionTrainer(Trainer):
         *args,
         num_samples: int = 20,
         num_rounds: int = 1,
-        lr_schedule: str = "constant",
+        lr_schedule: str | None = None,
         lr_milestones: tuple[float, ...] = (20,),
         lr_gamma: float = 0.1,
         channels_last: bool | None = None,
@@ -221,8 +235,8 @@ class MotionTrainer(Trainer):
             raise ValueError(f"validation_metric: expected one of {VALIDATION_METRICS}, got {validation_metric!r}")
         if batching not in BATCHINGS:
             raise ValueError(f"batching: expected one of {BATCHINGS}, got {batching!r}")
-        if lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {lr_schedule!r}")
+        if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule: expected one of {LR_SCHEDULES} or None, got {lr_schedule!r}")
         if num_samples < 1 or num_rounds < 1:
             raise ValueError(f"num_samples and num_rounds must be >= 1, got {num_samples} and {num_rounds}")
         super().__init__(*args, **kwargs)
@@ -235,11 +249,13 @@ class MotionTrainer(Trainer):
             channels_last = self.args.device.type == "cpu"
         if channels_last and hasattr(self.model, "memory_format"):
             self.model.to(memory_format=torch.channels_last)
-        if self.optimizer_cls_and_kwargs is None and self.optimizer is None:
-            self.optimizer_cls_and_kwargs = (torch.optim.Adam, {"lr": self.args.learning_rate})
+        if self.optimizer_cls_and_kwargs is None and self.optimizer is None and self.args.optim == _DEFAULT_OPTIM:
+            betas = (self.args.adam_beta1, self.args.adam_beta2)
+            adam = {"lr": self.args.learning_rate, "betas": betas, "eps": self.args.adam_epsilon}
+            self.optimizer_cls_and_kwargs = (torch.optim.Adam, adam)
         self.num_samples = num_samples
         self.num_rounds = num_rounds
-        self.lr_schedule = lr_schedule
+        self.lr_schedule = self._resolve_schedule(lr_schedule)
         self.lr_milestones = tuple(lr_milestones)
         self.lr_gamma = lr_gamma
         self.metric_names = tuple(f"min_{name}_{num_samples}" for name in ("ade", "fde", "joint_ade", "joint_fde"))
@@ -251,8 +267,26 @@ class MotionTrainer(Trainer):
         if self.args.disable_tqdm:  # quiet means quiet: no per-epoch log dicts either
             self.remove_callback(PrinterCallback)
 
+    def _resolve_schedule(self, lr_schedule: str | None) -> str | None:
+        """``lr_schedule``, or ``None`` for the Trainer's own when only the arguments name one."""
+        transformers_schedule = [
+            f"{name}={getattr(self.args, name)!r}"
+            for name in ("lr_scheduler_type", "warmup_steps", "lr_scheduler_kwargs")
+            if getattr(self.args, name) and getattr(self.args, name) != _DEFAULT_SCHEDULE.get(name)
+        ]
+        if transformers_schedule and lr_schedule is not None:
+            raise ValueError(
+                f"MotionTrainer: lr_schedule={lr_schedule!r} and the TrainingArguments' "
+                f"{', '.join(transformers_schedule)} both set the learning-rate schedule; set one of them"
+            )
+        if transformers_schedule:
+            return None
+        return lr_schedule or "constant"
+
     def _check_arguments(self) -> None:
-        """Plain ``TrainingArguments`` work: the batch's metric keys are kept and ``future`` is the label."""
+        """Plain ``TrainingArguments`` work: the batch's metric keys are kept and ``future`` is the label; a selection
+        metric the evaluation does not report is refused now rather than after the first epoch."""
+        import re
         import warnings
 
         if self.args.remove_unused_columns:
@@ -265,6 +299,23 @@ class MotionTrainer(Trainer):
         if not self.args.label_names:
             self.args.label_names = ["future"]
             self.label_names = ["future"]
+        metric = (self.args.metric_for_best_model or "").removeprefix("eval_")
+        if not metric or not (self.args.load_best_model_at_end or self.args.metric_for_best_model):
+            return
+        expected = f"min_ade_{self.num_samples}" if self.validation_metric == "ade" else f"min_fde_{self.num_samples}"
+        if metric == "loss" and not self.args.prediction_loss_only:
+            raise ValueError(
+                "MotionTrainer: metric_for_best_model is 'loss' (transformers' default with load_best_model_at_end), "
+                f"but the evaluation reports top-K errors, not a loss: set metric_for_best_model={expected!r}"
+            )
+        known = re.fullmatch(r"(smoothed_)?min_(joint_)?(ade|fde)_(\d+)", metric)
+        reported = self.metric_names if self.validation_metric == "ade" else (f"min_fde_{self.num_samples}",)
+        if known and self.compute_metrics == self.topk_metrics and metric.removeprefix("smoothed_") not in reported:
+            raise ValueError(
+                f"MotionTrainer: metric_for_best_model={self.args.metric_for_best_model!r}, but the validation "
+                f"(num_samples={self.num_samples}, validation_metric={self.validation_metric!r}) reports "
+                f"{list(reported)}: set metric_for_best_model={expected!r} or match num_samples"
+            )
 
     def _load_best_model(self) -> None:
         """The Trainer's reload of the best checkpoint, with two differences: a PEFT model gets every adapter back
@@ -307,7 +358,7 @@ class MotionTrainer(Trainer):
             self.train_dataset.group_ids,
             self._train_batch_size,
             shuffle=True,
-            seed=self.args.seed,
+            seed=self.args.seed if self.args.data_seed is None else self.args.data_seed,
             drop_last=self.args.dataloader_drop_last,
         )
         loader = DataLoader(
@@ -446,6 +497,8 @@ class MotionTrainer(Trainer):
                 steps_per_epoch = self.update_steps_per_epoch()
                 milestones = [round(epoch * steps_per_epoch) for epoch in self.lr_milestones]
                 self.lr_scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, milestones, gamma=self.lr_gamma)
+            elif self.lr_schedule is None:
+                return super().create_scheduler(num_training_steps, optimizer)
             elif self.lr_schedule == "one_cycle":
                 self.lr_scheduler = torch.optim.lr_scheduler.OneCycleLR(
                     optimizer, max_lr=[group["lr"] for group in optimizer.param_groups], total_steps=num_training_steps

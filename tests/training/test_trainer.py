@@ -417,3 +417,65 @@ def test_a_best_checkpoint_without_the_models_weights_is_an_error(tiny_setup, tm
     trainer.compute_metrics = lambda prediction: {"min_ade_5": next(scores)}
     with pytest.raises(FileNotFoundError, match=r"best checkpoint .*checkpoint-2: none of"):
         trainer.train()
+
+
+def _bare_trainer(out, **arguments):
+    """A MotionTrainer on a one-weight model: enough to build its optimizer and schedule."""
+    args = motion_training_arguments(str(out), learning_rate=0.1, num_train_epochs=1, evaluate=False, **arguments)
+    return MotionTrainer(model=torch.nn.Linear(1, 1), args=args, num_samples=5)
+
+
+def test_adam_is_the_optimizer_only_while_optim_is_transformers_default(tmp_path):
+    trainer = _bare_trainer(tmp_path)
+    adam = trainer.create_optimizer()
+    assert type(adam) is torch.optim.Adam
+    assert {(g["lr"], g["betas"], g["eps"], g["weight_decay"]) for g in adam.param_groups} == {
+        (0.1, (0.9, 0.999), 1e-8, 0.0)  # torch's Adam defaults: the protocol's numbers are unchanged
+    }
+    assert type(_bare_trainer(tmp_path, optim="sgd").create_optimizer()) is torch.optim.SGD
+    assert type(_bare_trainer(tmp_path, optim="adamw_torch").create_optimizer()) is torch.optim.AdamW
+
+
+def test_a_transformers_schedule_in_the_arguments_is_used_and_two_schedules_are_refused(tmp_path):
+    trainer = _bare_trainer(tmp_path, lr_scheduler_type="cosine")
+    assert trainer.lr_schedule is None
+    trainer.create_optimizer_and_scheduler(num_training_steps=10)
+    for _ in range(5):
+        trainer.optimizer.step()
+        trainer.lr_scheduler.step()
+    assert trainer.lr_scheduler.get_last_lr() == pytest.approx([0.05, 0.05])  # half-way down the cosine
+    assert _bare_trainer(tmp_path).lr_schedule == "constant"
+    with pytest.raises(ValueError, match=r"lr_schedule='step' and the TrainingArguments' warmup_steps=2"):
+        args = motion_training_arguments(
+            str(tmp_path), learning_rate=0.1, num_train_epochs=1, evaluate=False, warmup_steps=2
+        )
+        MotionTrainer(model=torch.nn.Linear(1, 1), args=args, lr_schedule="step")
+
+
+def test_motion_training_arguments_do_not_clip_unless_told():
+    def clipping(**overrides):
+        return motion_training_arguments("out", learning_rate=0.1, num_train_epochs=1, **overrides).max_grad_norm
+
+    assert clipping() == 0.0 and clipping(max_grad_norm=1.0) == 1.0
+
+
+def test_a_selection_metric_the_validation_does_not_report_is_refused(tmp_path):
+    from transformers import TrainingArguments
+
+    model, windows = torch.nn.Linear(1, 1), [0]  # evaluating needs an eval_dataset; it is never read here
+    args = motion_training_arguments(str(tmp_path), learning_rate=0.1, num_train_epochs=1, num_samples=20)
+    with pytest.raises(ValueError, match=r"'min_ade_20'.*num_samples=5.*set metric_for_best_model='min_ade_5'"):
+        MotionTrainer(model=model, args=args, eval_dataset=windows, num_samples=5)
+    with pytest.raises(ValueError, match=r"validation_metric='fde'.*'min_fde_20'"):
+        MotionTrainer(model=model, args=args, eval_dataset=windows, num_samples=20, validation_metric="fde")
+    plain = TrainingArguments(str(tmp_path), eval_strategy="epoch", save_strategy="epoch", load_best_model_at_end=True)
+    with pytest.raises(ValueError, match=r"metric_for_best_model is 'loss'.*'min_ade_20'"), pytest.warns(UserWarning):
+        MotionTrainer(model=model, args=plain, eval_dataset=windows)
+
+
+def test_scene_batches_follow_data_seed_when_it_is_set(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    trainer = _trainer(config, data, tmp_path, data_seed=7)
+    trainer.batching = "scene"
+    assert trainer.get_train_dataloader().batch_sampler.seed == 7
+    assert _trainer(config, data, tmp_path).args.seed == 1
