@@ -16,6 +16,7 @@ import torch
 from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, TrainerCallback, TrainingArguments
 
 from peft_motion import memory
+from peft_motion.data.datasets import BATCH_KEYS as _BATCH_KEYS
 from peft_motion.metrics import min_fde_k, topk_displacement_errors
 from peft_motion.precision import autocast, resolve_precision
 
@@ -39,6 +40,8 @@ VALIDATION_METRICS = ("ade", "fde")
 
 _MODEL_INPUTS = ("scene", "observed_maps")
 _PLANNER_INPUTS = ("image", "target_positions", "target_yaws", "target_availabilities")
+_PLANNER_EVALUATION_KEYS = (*_PLANNER_INPUTS, "sample_id")
+_TRAINING_KEYS = ("scene", "observed_maps", "future")
 
 
 def motion_training_arguments(
@@ -245,6 +248,7 @@ class MotionTrainer(Trainer):
         self.batching = batching
         self.validation_metric = validation_metric
         self._goals_only = False
+        self._checked_batches: set[tuple[str, ...]] = set()
         if channels_last is None:
             channels_last = self.args.device.type == "cpu"
         if channels_last and hasattr(self.model, "memory_format"):
@@ -369,7 +373,22 @@ class MotionTrainer(Trainer):
         )
         return self.accelerator.prepare(loader)
 
+    def _check_batch(self, inputs, needed: tuple[str, ...]) -> None:
+        """Once per set of keys: the batch holds ``needed``, else a ``KeyError`` naming the missing keys."""
+        if needed in self._checked_batches:
+            return
+        missing = [key for key in needed if key not in inputs]
+        if missing:
+            raise KeyError(
+                f"MotionTrainer: the batch lacks {missing} (it has {sorted(inputs)}; a forecaster's batch needs "
+                f"{list(_BATCH_KEYS)}, a raster planner's {list(_PLANNER_INPUTS)}). "
+                "peft_motion.data.TrajectoryCollator builds them from TrajectoryDataset items: pass "
+                "data_collator=dataset.collate_fn (for a planner, peft_motion.training.l5.collate_planner)"
+            )
+        self._checked_batches.add(needed)
+
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
+        self._check_batch(inputs, _PLANNER_INPUTS if _is_planner_batch(inputs) else _TRAINING_KEYS)
         with autocast(self.precision, self.args.device.type):
             if _is_planner_batch(inputs):
                 outputs = model(**{key: inputs[key] for key in _PLANNER_INPUTS})
@@ -405,6 +424,8 @@ class MotionTrainer(Trainer):
         receive these. A goals-only validation (``validation_metric="fde"``) returns ``(goals,)`` as predictions.
         """
         inputs = self._prepare_inputs(inputs)
+        if not prediction_loss_only:
+            self._check_batch(inputs, _PLANNER_EVALUATION_KEYS if _is_planner_batch(inputs) else _BATCH_KEYS)
         with torch.no_grad():
             if prediction_loss_only:
                 return self.compute_loss(model, inputs).detach(), None, None

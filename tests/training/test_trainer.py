@@ -479,3 +479,15 @@ def test_scene_batches_follow_data_seed_when_it_is_set(tiny_setup, tmp_path):
     trainer.batching = "scene"
     assert trainer.get_train_dataloader().batch_sampler.seed == 7
     assert _trainer(config, data, tmp_path).args.seed == 1
+
+
+def test_a_batch_without_observed_maps_names_the_missing_keys_and_the_collator(tiny_setup, tmp_path):
+    config, data = tiny_setup
+    args = motion_training_arguments(
+        str(tmp_path), learning_rate=1e-3, num_train_epochs=1, batch_size=4, evaluate=False
+    )
+    trainer = MotionTrainer(model=new_model(config), args=args, train_dataset=data.target_subset(8, 1))
+    with pytest.raises(KeyError, match=r"lacks \['observed_maps'\].*data_collator=dataset.collate_fn"):
+        trainer.train()
+    with pytest.raises(KeyError, match=r"lacks \['observed_maps'\]"):
+        trainer.predict(data.target_test)
