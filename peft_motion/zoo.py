@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 
-__all__ = ["WEIGHTS_NAME", "ZOO_ENV", "list", "load", "path", "zoo_dir"]
+__all__ = ["WEIGHTS_NAME", "ZOO_ENV", "check_local_path", "list", "load", "path", "zoo_dir"]
 
 ZOO_ENV = "PEFT_MOTION_ZOO"
 WEIGHTS_NAME = "model.safetensors"
@@ -37,12 +37,48 @@ def list(trained: bool = False) -> builtins.list[str]:
     )
 
 
+def _entries_hint(name: str) -> str:
+    """The zoo's entries, and the closest to ``name``'s last component when one is close."""
+    import difflib
+
+    close = difflib.get_close_matches(Path(str(name)).name, list(), n=1)
+    return f"entries: {list()}" + (f"; did you mean {close[0]!r}?" if close else "")
+
+
 def path(name: str) -> Path:
     """The folder of entry ``name``; a ``KeyError`` lists the entries when there is none."""
     folder = zoo_dir() / name
     if not (folder / "config.json").is_file():
-        raise KeyError(f"no model-zoo entry {name!r} under {zoo_dir()}; entries: {list()}")
+        raise KeyError(f"no model-zoo entry {name!r} under {zoo_dir()}; {_entries_hint(name)}")
     return folder
+
+
+def check_local_path(name_or_path) -> None:
+    """A ``FileNotFoundError`` listing the zoo when ``name_or_path`` looks like a local folder and does not exist.
+
+    It looks local when it is absolute, starts with ``.`` or ``~``, has a backslash or more than one ``/``, or its
+    first component is an existing folder, ``model_zoo`` or the zoo folder's name. Anything else (a Hub repo
+    id such as ``user/model``) is left to transformers.
+    """
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        return
+    text = os.fspath(name_or_path)
+    candidate = Path(text).expanduser()
+    if candidate.exists():
+        return
+    first = Path(text).parts[0] if Path(text).parts else ""
+    looks_local = (
+        candidate.is_absolute()
+        or text.startswith((".", "~"))
+        or "\\" in text
+        or text.count("/") > 1
+        or ("/" in text and (Path(first).is_dir() or first in ("model_zoo", zoo_dir().name)))
+    )
+    if looks_local:
+        raise FileNotFoundError(
+            f"{text}: no such folder (a local path, so the Hub was not asked). Model-zoo folder {zoo_dir()}: "
+            f"{_entries_hint(text)} (peft_motion.zoo.load(name) loads an entry by name)"
+        )
 
 
 def load(name: str, **kwargs):

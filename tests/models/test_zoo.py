@@ -45,3 +45,17 @@ def test_repository_zoo_lists_its_folders():
     assert "ynet_sdd_shortterm" in names and "ynet_mod_ind_longterm" in names
     for name in zoo.list(trained=True):
         assert (zoo.path(name) / "README.md").is_file()
+
+
+def test_a_missing_local_path_names_itself_and_the_zoo_instead_of_the_hub(tiny_zoo, monkeypatch):
+    root, _ = tiny_zoo
+    monkeypatch.chdir(root.parent)
+    typo = f"{root.name}/ynet_sdd_trajnt"  # its first folder exists here: a local path
+    with pytest.raises(FileNotFoundError, match=r"ynet_sdd_trajnt: no such folder.*did you mean 'ynet_sdd_trajnet'"):
+        YNet.from_pretrained(typo)
+    for local in (str(root / "nope"), "./nope", "model_zoo/nope", "a/b/c"):
+        with pytest.raises(FileNotFoundError, match="no such folder"):
+            YNet.from_pretrained(local)
+    zoo.check_local_path("user/model")  # a Hub repo id: left to transformers
+    with pytest.raises(KeyError, match="did you mean 'ynet_sdd_trajnet'"):
+        zoo.load("ynet_sdd_trajnt")

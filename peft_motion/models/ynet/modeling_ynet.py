@@ -494,6 +494,15 @@ class YNetPreTrainedModel(PreTrainedModel):
         return predictions
 
     @classmethod
+    def from_pretrained(cls, pretrained_model_name_or_path, *args, **kwargs):
+        """``PreTrainedModel.from_pretrained``; a local-looking path that does not exist is a ``FileNotFoundError``
+        naming it and listing the model zoo (see :func:`peft_motion.zoo.check_local_path`)."""
+        from peft_motion.zoo import check_local_path
+
+        check_local_path(pretrained_model_name_or_path)
+        return super().from_pretrained(pretrained_model_name_or_path, *args, **kwargs)
+
+    @classmethod
     def from_official_checkpoint(
         cls,
         path_or_state_dict,
