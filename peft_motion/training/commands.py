@@ -12,6 +12,9 @@ import time
 from pathlib import Path
 
 
+CHECKPOINT_HELP = "a saved model or adapter folder, a model-zoo name, or an authors' checkpoint file"
+
+
 def add_training_commands(subparsers) -> None:
     """Add the training commands to the ``peft-motion`` sub-command parsers."""
     pretrain = subparsers.add_parser("pretrain", help="Pretrain the forecaster on the source domain.")
@@ -33,12 +36,17 @@ def add_training_commands(subparsers) -> None:
     adapt.add_argument("--n-target", type=int, required=True, help="number of target training windows")
     adapt.add_argument("--seed", type=int, default=1)
     adapt.add_argument("--lr", type=float, default=None, help="learning rate (default: the method's in the config)")
-    adapt.add_argument("--checkpoint", type=Path, default=None, help="pretrained model folder (default: the config's)")
+    adapt.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="pretrained model: a folder, a model-zoo name, or an authors' checkpoint file (default: the config's)",
+    )
     adapt.set_defaults(handler=_adapt)
 
     evaluate = subparsers.add_parser("evaluate", help="Top-K ADE/FDE of a saved model or adapter.")
     _add_config(evaluate)
-    evaluate.add_argument("--checkpoint", type=Path, required=True, help="a saved model or adapter folder")
+    evaluate.add_argument("--checkpoint", type=Path, required=True, help=CHECKPOINT_HELP)
     evaluate.add_argument(
         "--split", choices=("target_test", "target_val", "source_test", "source_val"), default="target_test"
     )
@@ -64,8 +72,10 @@ def add_training_commands(subparsers) -> None:
         "visualize", help="Plot a model or adapter against the base: forecasts and the goal-heatmap difference."
     )
     _add_config(visualize)
-    visualize.add_argument("--checkpoint", type=Path, required=True, help="a saved adapter or model folder")
-    visualize.add_argument("--base", type=Path, default=None, help="the base model (default: the config's pretrained)")
+    visualize.add_argument("--checkpoint", type=Path, required=True, help=CHECKPOINT_HELP)
+    visualize.add_argument(
+        "--base", type=Path, default=None, help="the base model, as --checkpoint (default: the config's pretrained)"
+    )
     visualize.add_argument(
         "--split", choices=("target_test", "target_val", "source_test", "source_val"), default="target_test"
     )
@@ -158,7 +168,7 @@ def _adapt(args) -> int:
     from dataclasses import replace
 
     from peft_motion.training.config import ConfigError, normalise_groups
-    from peft_motion.training.experiment import adapt, load_model, pretrained_checkpoint
+    from peft_motion.training.experiment import adapt, load_model, pretrained_checkpoint, resolve_checkpoint
 
     config = _load(args)
     spec = config.method(args.method)
@@ -169,8 +179,8 @@ def _adapt(args) -> int:
         options["groups"] = normalise_groups(args.groups, config.path, "--groups", config.model.type)
     spec = replace(spec, options=options, learning_rate=args.lr or spec.learning_rate)
     config.adapt.n_target = (args.n_target,)
-    pretrained = args.checkpoint or pretrained_checkpoint(config)
-    if not (Path(pretrained) / "config.json").is_file():
+    pretrained = resolve_checkpoint(args.checkpoint) if args.checkpoint else pretrained_checkpoint(config)
+    if not (Path(pretrained).is_file() or (Path(pretrained) / "config.json").is_file()):
         raise ConfigError(f"{pretrained}: no pretrained model there; run `peft-motion pretrain {args.config}` first")
     load_model(config, pretrained)  # fails early when the checkpoint does not fit the model
     data = _data(config)
@@ -187,7 +197,13 @@ def _adapt(args) -> int:
 def _evaluate(args) -> int:
     from peft_motion.data.cache import save_json
     from peft_motion.training.config import ConfigError
-    from peft_motion.training.experiment import evaluate, evaluation_trainer, load_model, with_ttst
+    from peft_motion.training.experiment import (
+        evaluate,
+        evaluation_trainer,
+        load_model,
+        resolve_checkpoint,
+        with_ttst,
+    )
 
     config = _load(args)
     if args.precision:
@@ -196,7 +212,8 @@ def _evaluate(args) -> int:
         if args.rounds < 1:
             raise ConfigError(f"--rounds must be >= 1, got {args.rounds}")
         config.evaluation.num_rounds = args.rounds
-    model = load_model(config, args.checkpoint)
+    checkpoint = resolve_checkpoint(args.checkpoint)
+    model = load_model(config, checkpoint)
     if args.ttst is not None:
         with_ttst(model, args.ttst)
     data = _data(config)
@@ -216,13 +233,13 @@ def _evaluate(args) -> int:
         f"r{config.evaluation.num_rounds}",
         f"first{args.max_windows}" if args.max_windows else "",
     ]
-    out = args.out or _evaluation_path(config, args.checkpoint, "_".join([args.split, *filter(None, setting)]))
+    out = args.out or _evaluation_path(config, checkpoint, "_".join([args.split, *filter(None, setting)]))
     metrics = evaluate(trainer, dataset, config.evaluation.num_rounds)
     from peft_motion.baselines import constant_velocity_baselines
 
     baselines = constant_velocity_baselines(data.windows, dataset.indices, config.evaluation.num_samples)
     record = {
-        "checkpoint": str(args.checkpoint),
+        "checkpoint": str(checkpoint),
         "split": args.split,
         "windows": len(dataset.indices),
         "goal_inside_input": 1 - len(dataset.goals_outside_input()) / max(len(dataset.indices), 1),
@@ -254,22 +271,26 @@ def _evaluation_path(config, checkpoint: Path, name: str, folder: str = "evaluat
 
 @_reporting_config_errors
 def _visualize(args) -> int:
+    from peft_motion.training.experiment import resolve_checkpoint
     from peft_motion.training.protocol import plot_adaptation
 
     config = _load(args)
-    if not (args.checkpoint / "config.json").is_file() and not (args.checkpoint / "adapter_config.json").is_file():
-        raise SystemExit(f"peft-motion visualize: {args.checkpoint} is not a saved model or adapter folder")
+    checkpoint = resolve_checkpoint(args.checkpoint)
+    if checkpoint.is_dir() and not any(
+        (checkpoint / name).is_file() for name in ("config.json", "adapter_config.json")
+    ):
+        raise SystemExit(f"peft-motion visualize: {checkpoint} is not a saved model or adapter folder")
     if args.windows is not None and args.windows < 1:
         raise SystemExit(f"peft-motion visualize: --windows must be >= 1, got {args.windows}")
-    out = args.out or _evaluation_path(config, args.checkpoint, args.split, folder="plots").with_suffix(".png")
+    out = args.out or _evaluation_path(config, checkpoint, args.split, folder="plots").with_suffix(".png")
     paths = plot_adaptation(
         config,
         _data(config),
-        args.checkpoint,
+        checkpoint,
         out,
-        label=args.checkpoint.name if args.checkpoint.name != "model" else args.checkpoint.parent.name,
+        label=checkpoint.name if checkpoint.name != "model" else checkpoint.parent.name,
         seed=args.seed,
-        base_dir=args.base,
+        base_dir=resolve_checkpoint(args.base) if args.base else None,
         split=args.split,
         count=args.windows,
     )

@@ -27,6 +27,7 @@ __all__ = [
     "model_config",
     "new_model",
     "pretrain",
+    "resolve_checkpoint",
     "train",
     "with_ttst",
 ]
@@ -60,9 +61,42 @@ def new_model(config: ExperimentConfig, seed: int = 1):
     return _model_class(config)(model_config(config))
 
 
+def resolve_checkpoint(value: str | Path) -> Path:
+    """A checkpoint given by the user as a path: an existing folder or file as it is, else the model-zoo entry of
+    that name (:mod:`peft_motion.zoo`); a ``ConfigError`` when it is none of these."""
+    from peft_motion import zoo
+
+    if Path(value).exists():
+        return Path(value)
+    try:
+        return zoo.path(str(value))
+    except KeyError as error:
+        raise ConfigError(
+            f"{value}: not a saved model or adapter folder, an authors' checkpoint file, or a model-zoo entry "
+            f"({error.args[0]})"
+        ) from None
+
+
+def _authors_model(config: ExperimentConfig, checkpoint: Path):
+    """The forecaster of an authors' checkpoint file, with the experiment's model config."""
+    if config.model.type == "vit_planner":
+        raise ConfigError(f"{checkpoint}: a checkpoint file loads as the authors' Y-Net / Y-Net-Mod only")
+    try:
+        model = _model_class(config).from_official_checkpoint(checkpoint, config=model_config(config))
+    except (RuntimeError, ValueError, OSError, TypeError) as error:
+        raise ConfigError(
+            f"{checkpoint}: cannot load as an authors' {config.model.type} checkpoint: {error}"
+        ) from None
+    model.name_or_path = str(checkpoint.resolve())  # what an adapter trained on it names as its base
+    return model
+
+
 def load_model(config: ExperimentConfig, checkpoint: str | Path):
-    """A saved forecaster: a whole model folder, or a PEFT adapter folder on top of its base model."""
+    """A saved forecaster: a whole model folder, a PEFT adapter folder on top of its base model, or an authors'
+    checkpoint file (``from_official_checkpoint`` with the experiment's model config)."""
     checkpoint = Path(checkpoint)
+    if checkpoint.is_file():
+        return _authors_model(config, checkpoint)
     adapter_config = checkpoint / "adapter_config.json"
     if adapter_config.is_file():
         from peft import PeftModel
@@ -70,8 +104,10 @@ def load_model(config: ExperimentConfig, checkpoint: str | Path):
         import peft_motion  # noqa: F401  (registers the MoSA / parallel PEFT methods)
 
         base_path = json.loads(adapter_config.read_text()).get("base_model_name_or_path")
-        if not base_path or not (Path(base_path) / "config.json").is_file():
-            raise ConfigError(f"{checkpoint}: adapter's base model {base_path!r} is not a saved model folder")
+        if not base_path or not (Path(base_path).is_file() or (Path(base_path) / "config.json").is_file()):
+            raise ConfigError(
+                f"{checkpoint}: adapter's base model {base_path!r} is not a saved model folder or checkpoint file"
+            )
         return PeftModel.from_pretrained(load_model(config, base_path), checkpoint)
     if not checkpoint.is_dir():
         raise ConfigError(f"{checkpoint}: checkpoint folder not found")

@@ -49,8 +49,42 @@ def test_pretrain_adapt_evaluate_commands_chain_and_agree(tiny_experiment, capsy
     plots = [Path(p) for p in capsys.readouterr().out.rsplit("Plots: ", 1)[1].strip().split(", ")]
     assert [p.name for p in plots] == ["target_test.png", "target_test_goal_change.png"]
     assert all(p.parent.parent == out / "plots" and p.stat().st_size > 5000 for p in plots)
-    with pytest.raises(SystemExit, match="nowhere is not a saved model or adapter folder"):
-        main(["visualize", str(tiny_experiment), "--checkpoint", str(out / "nowhere")])
+    assert main(["visualize", str(tiny_experiment), "--checkpoint", str(out / "nowhere")]) == 2
+    assert "nowhere: not a saved model or adapter folder, an authors' checkpoint file, or a model-zoo entry" in (
+        capsys.readouterr().err
+    )
+
+
+def test_evaluate_takes_a_model_zoo_name_or_an_authors_checkpoint_file(tiny_experiment, tmp_path, monkeypatch, capsys):
+    import torch
+
+    from peft_motion import zoo
+    from peft_motion.training.experiment import new_model
+
+    model = new_model(load_experiment_config(tiny_experiment))
+    model.save_pretrained(tmp_path / "zoo" / "tiny_base")
+    torch.save(model.state_dict(), tmp_path / "authors.pt")  # the authors' layout: the same keys
+    monkeypatch.setenv(zoo.ZOO_ENV, str(tmp_path / "zoo"))
+    results = []
+    for checkpoint in ("tiny_base", str(tmp_path / "authors.pt"), str(tmp_path / "zoo" / "tiny_base")):
+        out = tmp_path / f"{len(results)}.json"
+        command = [
+            "evaluate",
+            str(tiny_experiment),
+            "--checkpoint",
+            checkpoint,
+            "--max-windows",
+            "2",
+            "--out",
+            str(out),
+        ]
+        assert main(command) == 0
+        results.append(json.loads(out.read_text()))
+    assert results[0]["checkpoint"] == str(tmp_path / "zoo" / "tiny_base")
+    assert results[0]["min_ade_5"] == results[1]["min_ade_5"] == results[2]["min_ade_5"]
+    capsys.readouterr()
+    assert main(["evaluate", str(tiny_experiment), "--checkpoint", "tiny_bse"]) == 2
+    assert "did you mean 'tiny_base'" in capsys.readouterr().err
 
 
 def test_benchmark_writes_table_and_resumes_without_losing_or_duplicating_runs(tiny_experiment, capsys):
