@@ -36,6 +36,8 @@ def add_training_commands(subparsers) -> None:
     adapt.add_argument("--n-target", type=int, required=True, help="number of target training windows")
     adapt.add_argument("--seed", type=int, default=1)
     adapt.add_argument("--lr", type=float, default=None, help="learning rate (default: the method's in the config)")
+    adapt.add_argument("--epochs", type=float, default=None, help="override adapt.epochs")
+    adapt.add_argument("--max-steps", type=int, default=None, help="override adapt.max_steps (stops before epochs)")
     adapt.add_argument(
         "--checkpoint",
         type=Path,
@@ -143,6 +145,11 @@ def _load(args, **overrides):
     return config
 
 
+def _given(**options) -> dict:
+    """The options given on the command line (not None): config overrides."""
+    return {key: value for key, value in options.items() if value is not None}
+
+
 def _data(config):
     from peft_motion.training.data import build_experiment_data
     from peft_motion.training.experiment import model_config
@@ -154,10 +161,7 @@ def _data(config):
 def _pretrain(args) -> int:
     from peft_motion.training.experiment import pretrain
 
-    overrides = {
-        key: value for key, value in (("augment", args.augment), ("epochs", args.epochs)) if value is not None
-    }
-    config = _load(args, pretrain=overrides)
+    config = _load(args, pretrain=_given(augment=args.augment, epochs=args.epochs))
     final = pretrain(config, _data(config))
     print(f"Pretrained model: {final}")
     return 0
@@ -170,7 +174,7 @@ def _adapt(args) -> int:
     from peft_motion.training.config import ConfigError, normalise_groups
     from peft_motion.training.experiment import adapt, load_model, pretrained_checkpoint, resolve_checkpoint
 
-    config = _load(args)
+    config = _load(args, adapt=_given(epochs=args.epochs, max_steps=args.max_steps))
     spec = config.method(args.method)
     options = dict(spec.options)
     if args.r is not None:

@@ -186,3 +186,26 @@ def test_pretraining_can_start_from_a_saved_model(tiny_experiment, tmp_path):
     both.write_text(text.replace("pretrain:\n", f"pretrain:\n  init_from: {start}\n  checkpoint: {start}\n", 1))
     with pytest.raises(ConfigError, match="pretrain.init_from.*not both"):
         load_experiment_config(both)
+
+
+def test_adapt_takes_epochs_and_max_steps_overrides(tiny_experiment, tmp_path, capsys):
+    from peft_motion.training.experiment import new_model
+
+    new_model(load_experiment_config(tiny_experiment)).save_pretrained(tmp_path / "base")
+    adapt = [
+        "adapt",
+        str(tiny_experiment),
+        "--method",
+        "mosa",
+        "--n-target",
+        "4",
+        "--checkpoint",
+        str(tmp_path / "base"),
+    ]
+    out = tiny_experiment.parent / "out" / "adapt" / "mosa" / "n4"
+    for seed, override in ((1, ["--epochs", "1"]), (2, ["--max-steps", "1"])):  # the YAML says 2 epochs of 1 step
+        assert main([*adapt, "--seed", str(seed), *override]) == 0
+        assert json.loads((out / f"seed{seed}" / "results.json").read_text())["epochs"] == 1.0
+    capsys.readouterr()
+    assert main([*adapt, "--epochs", "0"]) == 2
+    assert "adapt.epochs" in capsys.readouterr().err
