@@ -89,18 +89,25 @@ def min_ade_k(pred, gt, pixel_scale=None):
 def min_fde_k(goals, gt_final, pixel_scale=None):
     """Lowest final displacement error over K sampled goals, per agent (the authors' FDE).
 
+    Takes min_ade_k's arguments too: given whole trajectories ``(B, K, T, 2)`` and ``(B, T, 2)``, their final
+    steps are compared (the FDE of the decoded trajectories' last points, not of the sampled goals).
+
     Args:
-        goals: (B, K, 2) sampled final goals (``YNetPrediction.goals``).
-        gt_final: (B, 2) ground-truth final position.
+        goals: (B, K, 2) sampled final goals (``YNetPrediction.goals``), or (B, K, T, 2) trajectories.
+        gt_final: (B, 2) ground-truth final position, or the (B, T, 2) ground-truth future.
         pixel_scale: optional scalar or (B,) factor applied to the errors.
 
     Returns:
         (B,) ``min_k ||goals[b, k] - gt_final[b]||``.
     """
     goals_t, as_numpy = _to_tensor(goals, "goals")
-    final_t, _ = _to_tensor(gt_final, "gt_final")
-    _check_shape(goals_t, "goals", "(B, K, 2)", 3)
-    _check_shape(final_t, "gt_final", "(B, 2)", 2)
+    if goals_t.ndim == 4:
+        goals_t, final_t, _ = _checked_pred_gt(goals, gt_final)
+        goals_t, final_t = goals_t[:, :, -1], final_t[:, -1]
+    else:
+        final_t, _ = _to_tensor(gt_final, "gt_final")
+        _check_shape(goals_t, "goals", "(B, K, 2) or (B, K, T, 2)", 3)
+        _check_shape(final_t, "gt_final", "(B, 2)", 2)
     if goals_t.shape[0] != final_t.shape[0]:
         raise ValueError(f"goals {tuple(goals_t.shape)} and gt_final {tuple(final_t.shape)} disagree on batch size")
     final_t = final_t.to(goals_t.device, goals_t.dtype)

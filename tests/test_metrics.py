@@ -20,6 +20,16 @@ def test_authors_convention_picks_best_sample_separately_for_ade_and_fde():
     assert min_fde_k(GOALS, GT[:, -1]) == pytest.approx([0.5])
 
 
+def test_min_fde_k_takes_min_ade_ks_whole_trajectories_and_compares_their_final_steps():
+    assert min_fde_k(PRED, GT) == pytest.approx([0.0])  # sample 1's last point is exact
+    assert min_fde_k(torch.from_numpy(PRED), torch.from_numpy(GT)).tolist() == pytest.approx([0.0])
+    assert min_fde_k(PRED, GT, pixel_scale=2.0) == pytest.approx(min_fde_k(PRED[:, :, -1], GT[:, -1], pixel_scale=2.0))
+    with pytest.raises(ValueError, match=r"gt: expected shape \(B, T, 2\)"):
+        min_fde_k(PRED, GT[:, -1])
+    with pytest.raises(ValueError, match="disagree"):
+        min_fde_k(PRED, GT[:, :1])
+
+
 def test_joint_convention_reports_fde_of_the_best_ade_sample_and_differs_from_authors():
     ade, fde = min_joint_ade_fde_k(PRED, GT)
     assert ade == pytest.approx([2.0])
