@@ -13,13 +13,14 @@ import hashlib
 import json
 import os
 import tempfile
-import warnings
 import zipfile
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import IO
 
 import numpy as np
+
+from peft_motion.output import warn
 
 
 CACHE_FORMAT_VERSION = 1
@@ -117,7 +118,7 @@ def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray] | None:
         with np.load(path, allow_pickle=False) as data:
             return {name: data[name] for name in data.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:  # corrupt entry = a miss
-        warnings.warn(f"Ignoring unreadable cache file {path} ({error}); it will be rebuilt.", stacklevel=2)
+        warn(f"Ignoring unreadable cache file {path} ({error}); it will be rebuilt.")
         return None
 
 

@@ -16,10 +16,11 @@ are errors naming the file and line. Every window is labelled ``Pedestrian`` (th
 from __future__ import annotations
 
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
+
+from peft_motion.output import warn
 
 from .sdd import (
     SHORT_TERM,
@@ -164,10 +165,9 @@ def load_windows(
             )
         )
     if skipped:
-        warnings.warn(
+        warn(
             f"TrajNet reader: skipped {sum(skipped.values())} tracks shorter than {window} positions "
-            f"(per scene: {skipped})",
-            stacklevel=2,
+            f"(per scene: {skipped})"
         )
     result = Windows.concat(parts)
     if len(result) == 0:

@@ -15,6 +15,7 @@ from pathlib import Path
 from transformers import EarlyStoppingCallback, set_seed
 from transformers.trainer_utils import get_last_checkpoint
 
+from peft_motion.output import progress_bars
 from peft_motion.training.config import ConfigError, ExperimentConfig, MethodSpec, TrainConfig, check_checkpoint_fits
 from peft_motion.training.trainer import LearningCurve, MotionTrainer, motion_training_arguments, selection_callbacks
 
@@ -108,12 +109,14 @@ def load_model(config: ExperimentConfig, checkpoint: str | Path):
             raise ConfigError(
                 f"{checkpoint}: adapter's base model {base_path!r} is not a saved model folder or checkpoint file"
             )
-        return PeftModel.from_pretrained(load_model(config, base_path), checkpoint)
+        with progress_bars(config.show_progress):
+            return PeftModel.from_pretrained(load_model(config, base_path), checkpoint)
     if not checkpoint.is_dir():
         raise ConfigError(f"{checkpoint}: checkpoint folder not found")
     check_checkpoint_fits(checkpoint, model_config(config))
     try:
-        return _model_class(config).from_pretrained(checkpoint.resolve())
+        with progress_bars(config.show_progress):
+            return _model_class(config).from_pretrained(checkpoint.resolve())
     except (RuntimeError, ValueError, OSError) as error:
         raise ConfigError(f"{checkpoint}: cannot load into {config.model.type}: {error}") from None
 
@@ -249,7 +252,8 @@ def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, res
     if settings.init_from:
         check_checkpoint_fits(settings.init_from, model_config(config))
         set_seed(config.data.split_seed)
-        model = _model_class(config).from_pretrained(settings.init_from)
+        with progress_bars(config.show_progress):
+            model = _model_class(config).from_pretrained(settings.init_from)
     else:
         model = new_model(config, seed=config.data.split_seed)
     trainer = train(

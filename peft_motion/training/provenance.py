@@ -12,10 +12,10 @@ import dataclasses
 import hashlib
 import json
 import os
-import warnings
 from pathlib import Path
 
 from peft_motion.data.cache import file_identity, save_json
+from peft_motion.output import warn
 
 
 __all__ = [
@@ -84,7 +84,7 @@ def move_aside(path: Path, reason: str) -> Path:
     while (aside := path.with_name(f"{path.name}.stale-{k}")).exists():
         k += 1
     os.replace(path, aside)
-    warnings.warn(f"{path}: {reason}; moved to {aside} (nothing deleted)", stacklevel=3)
+    warn(f"{path}: {reason}; moved to {aside} (nothing deleted)")
     return aside
 
 

@@ -18,6 +18,7 @@ from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, Traine
 from peft_motion import memory
 from peft_motion.data.datasets import BATCH_KEYS as _BATCH_KEYS
 from peft_motion.metrics import min_fde_k, topk_displacement_errors
+from peft_motion.output import progress_bars, warn
 from peft_motion.precision import autocast, resolve_precision
 
 
@@ -291,13 +292,11 @@ class MotionTrainer(Trainer):
         """Plain ``TrainingArguments`` work: the batch's metric keys are kept and ``future`` is the label; a selection
         metric the evaluation does not report is refused now rather than after the first epoch."""
         import re
-        import warnings
 
         if self.args.remove_unused_columns:
-            warnings.warn(
+            warn(
                 "MotionTrainer: remove_unused_columns=True would drop the batch keys the metrics need (observed, "
-                "pixel_scale, sample_id); setting it to False (motion_training_arguments() does this for you)",
-                stacklevel=3,
+                "pixel_scale, sample_id); setting it to False (motion_training_arguments() does this for you)"
             )
             self.args.remove_unused_columns = False
         if not self.args.label_names:
@@ -397,8 +396,14 @@ class MotionTrainer(Trainer):
         return (outputs.loss, outputs) if return_outputs else outputs.loss
 
     def train(self, *args, **kwargs):
-        with memory.keep_freed_memory(self.keep_freed_memory):
+        """The Trainer's, inside ``keep_freed_memory``; with ``disable_tqdm`` no weight-writing bars either."""
+        with memory.keep_freed_memory(self.keep_freed_memory), progress_bars(not self.args.disable_tqdm):
             return super().train(*args, **kwargs)
+
+    def save_model(self, *args, **kwargs):
+        """The Trainer's; with ``disable_tqdm`` without transformers' "Writing model shards" bar."""
+        with progress_bars(not self.args.disable_tqdm):
+            return super().save_model(*args, **kwargs)
 
     def evaluate(self, eval_dataset=None, ignore_keys=None, metric_key_prefix: str = "eval"):
         """The Trainer's evaluation; with ``validation_metric="fde"`` the per-epoch validation (prefix ``eval``)

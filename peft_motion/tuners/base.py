@@ -16,7 +16,6 @@ library. This module owns:
 from __future__ import annotations
 
 import os
-import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
@@ -30,6 +29,8 @@ from peft.utils import SAFETENSORS_WEIGHTS_NAME, PeftType
 from peft.utils import register_peft_method as _peft_register_peft_method
 from peft.utils.other import AuxiliaryTrainingWrapper
 from torch import nn
+
+from peft_motion.output import warn
 
 from .mosa.presets import resolve_groups
 
@@ -215,7 +216,7 @@ class AdditiveTunerLayer(BaseTunerLayer):
     def unmerge(self) -> None:
         """Subtract every merged delta from the base weight again."""
         if not self.merged:
-            warnings.warn("Already unmerged. Nothing to do.")
+            warn("Already unmerged. Nothing to do.")
             return
         base_layer = self.get_base_layer()
         while self.merged_adapters:

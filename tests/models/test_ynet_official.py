@@ -102,8 +102,9 @@ def test_pickled_module_needs_the_explicit_opt_in(tmp_path):
     torch.save(model, path)
     with pytest.raises(ValueError, match="allow_pickle=True"):
         YNet.from_official_checkpoint(path, preset="sdd_shortterm")
-    with pytest.warns(UserWarning, match="weights_only=False"):
+    with pytest.warns(UserWarning, match="weights_only=False") as caught:
         loaded = YNet.from_official_checkpoint(path, allow_pickle=True, preset="sdd_shortterm")
+    assert [w.filename for w in caught] == [__file__]  # the warning points at the caller's line
     batch = make_batch(model)
     assert torch.equal(
         model(**{k: batch[k] for k in ("scene", "observed_maps")}).goal_logits,

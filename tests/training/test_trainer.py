@@ -261,7 +261,7 @@ def test_plain_training_arguments_work_and_predict_returns_forecasts(tiny_setup,
 
     config, data = tiny_setup
     args = TrainingArguments(str(tmp_path), num_train_epochs=1, per_device_train_batch_size=4, report_to="none")
-    with pytest.warns(UserWarning, match="remove_unused_columns=True would drop"):
+    with pytest.warns(UserWarning, match="remove_unused_columns=True would drop") as caught:
         trainer = MotionTrainer(
             model=new_model(config),
             args=args,
@@ -270,6 +270,7 @@ def test_plain_training_arguments_work_and_predict_returns_forecasts(tiny_setup,
             data_collator=data.collator,
             num_samples=5,
         )
+    assert [w.filename for w in caught] == [__file__]
     trainer.train()
     metrics = trainer.evaluate()
     assert {"eval_min_ade_5", "eval_min_fde_5"} <= set(metrics)
@@ -491,3 +492,22 @@ def test_a_batch_without_observed_maps_names_the_missing_keys_and_the_collator(t
         trainer.train()
     with pytest.raises(KeyError, match=r"lacks \['observed_maps'\]"):
         trainer.predict(data.target_test)
+
+
+def test_no_progress_means_no_weight_loading_or_writing_bars(tiny_setup, tmp_path, capfd):
+    from dataclasses import replace
+
+    from peft_motion.training.experiment import load_model
+
+    config, data = tiny_setup
+    trainer = _trainer(config, data, tmp_path, epochs=1, eval_strategy="no", load_best_model_at_end=False)
+    capfd.readouterr()
+    trainer.train()  # writes a checkpoint
+    trainer.save_model(str(tmp_path / "model"))
+    assert not config.show_progress  # the tiny experiment's
+    load_model(config, tmp_path / "model")
+    printed = capfd.readouterr()
+    assert "Writing model shards" not in printed.err + printed.out
+    assert "Loading weights" not in printed.err + printed.out
+    load_model(replace(config, show_progress=True), tmp_path / "model")  # with progress: the bars
+    assert "Loading weights" in capfd.readouterr().err

@@ -286,12 +286,12 @@ class YNetPreTrainedModel(PreTrainedModel):
                 "peft_model.merge_and_unload() and save its result, or unmerge() to save the base"
             )
         import copy
-        import warnings
 
-        warnings.warn(
+        from peft_motion.output import warn
+
+        warn(
             f"{type(self).__name__}.save_pretrained: this model is wrapped by PEFT; saving its base weights without "
-            "the adapters (save those with peft_model.save_pretrained(folder))",
-            stacklevel=2,
+            "the adapters (save those with peft_model.save_pretrained(folder))"
         )
         base = copy.deepcopy(self)
         for name, layer in _tuner_layers(base):

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import os
 import pickle
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor, nn
+
+from peft_motion.output import warn
 
 from .configuration_ynet import YNET_PRESETS, YNetConfig, YNetModConfig
 
@@ -73,11 +74,9 @@ def read_official_checkpoint(path_or_state_dict, allow_pickle: bool = False) -> 
                         "module). Load it only if you trust its source, with allow_pickle=True, and save "
                         "model.save_pretrained() once to get a safe copy."
                     ) from error
-                warnings.warn(
+                warn(
                     f"Unpickling {str(path)!r} with weights_only=False: this runs code stored in the file. "
-                    "Do this only for files from a trusted source.",
-                    UserWarning,
-                    stacklevel=3,
+                    "Do this only for files from a trusted source."
                 )
                 source = torch.load(path, map_location="cpu", weights_only=False)
     if isinstance(source, nn.Module):
@@ -155,11 +154,9 @@ def _config_from_shapes(config_cls: type[YNetConfig], shapes: dict[str, Any], pr
                 )
             return config_cls(waypoints=[shapes["pred_len"] - 1], **shapes)
         preset = matching[0]
-        warnings.warn(
+        warn(
             f"official checkpoint: dataset fields (resize_factor, temperature, rel_threshold) were taken from preset "
             f"{preset!r}; pass preset= or config= if the checkpoint was trained on another dataset",
-            UserWarning,
-            stacklevel=4,
         )
     config = config_cls.from_preset(preset, **shapes)
     if config.num_waypoints != num_waypoints:
