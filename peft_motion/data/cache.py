@@ -62,13 +62,15 @@ def cache_key(sources: Iterable[str | os.PathLike], **settings) -> str:
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:
     """Call `write(file)` on a temporary file beside `path`, then move it into place with `os.replace`.
 
-    On any error the temporary file is removed and `path` is left as it was. The temporary's name carries the
-    writer's pid; after a write, temporaries of `path` left by writers no longer alive (a killed run) are removed.
+    The file gets the permissions the umask gives any new file (``mkstemp`` alone would make it 0600). On any
+    error the temporary file is removed and `path` is left as it was. The temporary's name carries the writer's
+    pid; after a write, temporaries of `path` left by writers no longer alive (a killed run) are removed.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as handle:
             write(handle)
             handle.flush()
@@ -79,6 +81,19 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
         raise
     _remove_orphaned_temporaries(path)
     return path
+
+
+def _umask() -> int:
+    """The process's umask: read from ``/proc`` where there is one (setting it to read it races other threads)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _remove_orphaned_temporaries(path: Path) -> None:

@@ -51,3 +51,25 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
     with pytest.raises(RuntimeError, match="disk full"):
         atomic_write(path, fail)
     assert path.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["table.md"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_written_files_get_the_permissions_of_the_umask_like_any_new_file(tmp_path, umask):
+    import os
+
+    import matplotlib.pyplot as plt
+
+    from peft_motion.data.cache import save_json
+    from peft_motion.viz import save_figure
+
+    previous = os.umask(umask)
+    try:
+        figure = plt.figure()
+        written = [save_json(tmp_path / "a.json", {"a": 1}), save_figure(figure, tmp_path / "a.png")]
+        plt.close(figure)
+        (tmp_path / "plain.txt").write_text("x")
+    finally:
+        os.umask(previous)
+    expected = (tmp_path / "plain.txt").stat().st_mode & 0o777
+    assert expected == 0o666 & ~umask
+    assert [path.stat().st_mode & 0o777 for path in written] == [expected, expected]
