@@ -15,7 +15,7 @@ def build_parser() -> argparse.ArgumentParser:
     from peft_motion.data.commands import add_data_commands
 
     add_data_commands(subparsers)
-    # Training commands (pretrain, adapt, evaluate, benchmark, demo) — owned by peft_motion/training/commands.py.
+    # Training commands (pretrain, adapt, evaluate, visualize, benchmark, demo) — owned by peft_motion/training/commands.py.
     from peft_motion.training.commands import add_training_commands
 
     add_training_commands(subparsers)

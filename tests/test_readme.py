@@ -22,3 +22,26 @@ def test_readme_python_blocks_run_as_written(tmp_path):
     assert "trainable params: 8,190" in done.stdout
     assert (tmp_path / "adapters" / "cyclist" / "adapter_config.json").is_file()
     assert (tmp_path / "adapters" / "truck" / "adapter_model.safetensors").is_file()
+
+
+def test_readme_cli_line_names_every_command():
+    from peft_motion.cli import build_parser
+
+    line = re.search(r"`peft-motion ([a-z|]+) --help`", (REPO / "README.md").read_text())
+    (commands,) = [action.choices for action in build_parser()._actions if action.dest == "command"]
+    assert line and line.group(1).split("|") == list(commands)
+
+
+def test_visualize_titles_name_the_runs_method_n_and_seed():
+    from peft_motion.training.commands import run_label
+
+    assert run_label(Path("out/adapt/mosa/n10/seed1/model")) == "mosa, N=10, seed 1"
+    assert run_label(Path("out/runs/full/n4/seed3")) == "full, N=4, seed 3"
+    assert run_label(Path("model_zoo/ynet_sdd_trajnet")) == "ynet_sdd_trajnet"
+    assert run_label(Path("somewhere/model")) == "somewhere"
+
+
+def test_tutorials_point_at_the_config_that_runs_on_the_shipped_data():
+    text = (REPO / "tutorials" / "03_few_shot_protocol.ipynb").read_text()
+    assert "benchmark experiments/sdd_ped_to_biker_real.yaml" in text
+    assert "benchmark experiments/sdd_ped_to_biker.yaml" not in text

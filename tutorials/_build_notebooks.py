@@ -157,8 +157,9 @@ DATA_TOUR = [
 FEW_SHOT = [
     ("md", ("# The few-shot protocol\n\nPretrain Y-Net on one motion style, then adapt it to another from a handful of "
      "samples with each method — the paper's experiment, here on a small synthetic world and a narrow network so it "
-     "runs in a minute on a CPU. `peft-motion benchmark experiments/sdd_ped_to_biker.yaml` runs the same protocol "
-     "on the real Stanford Drone Dataset.")),
+     "runs in a minute on a CPU. `peft-motion benchmark experiments/sdd_ped_to_biker_real.yaml` runs the same protocol "
+     "on the real Stanford Drone Dataset videos this project ships with (`shared/data`; "
+     "`experiments/sdd_ped_to_biker.yaml` is the paper's setting on the full SDD).")),
     ("code", ("import tempfile\nfrom pathlib import Path\n\nimport torch\n\nfrom peft_motion.data.synthetic import WorldConfig, write_world\n"
      "from peft_motion.training import load_experiment_config, run_benchmark\n\ntorch.set_num_threads(1)\n"
      "work = Path(tempfile.mkdtemp())\nwrite_world(work / \"world\", seed=0, config=WorldConfig(sdd_scenes={\"plaza\": 1}, sdd_duration=400.0, ind_recordings=()))")),

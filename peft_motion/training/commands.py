@@ -1,4 +1,4 @@
-"""``peft-motion pretrain | adapt | evaluate | benchmark | demo``: the training commands of the CLI.
+"""``peft-motion pretrain | adapt | evaluate | visualize | benchmark | demo``: the training commands of the CLI.
 
 Each command loads and validates an experiment YAML (``peft_motion.training.config``), builds its data,
 calls the library and prints where the results went. The heavy imports happen when a command runs.
@@ -273,6 +273,18 @@ def _evaluation_path(config, checkpoint: Path, name: str, folder: str = "evaluat
     return config.output_dir / folder / slug / f"{name}.json"
 
 
+def run_label(checkpoint: Path) -> str:
+    """What a model folder holds, for figure titles: ``<method>, N=<n>, seed <s>`` for a run's
+    ``.../<method>/n<N>/seed<S>[/model]``, else the folder's name (its parent's for a folder named ``model``)."""
+    import re
+
+    folder = checkpoint.parent if checkpoint.name == "model" else checkpoint
+    method, n_target, seed = ("", "", "", *folder.parts)[-3:]
+    if method and re.fullmatch(r"n\d+", n_target) and re.fullmatch(r"seed\d+", seed):
+        return f"{method}, N={n_target[1:]}, seed {seed[4:]}"
+    return folder.name
+
+
 @_reporting_config_errors
 def _visualize(args) -> int:
     from peft_motion.training.experiment import resolve_checkpoint
@@ -292,7 +304,7 @@ def _visualize(args) -> int:
         _data(config),
         checkpoint,
         out,
-        label=checkpoint.name if checkpoint.name != "model" else checkpoint.parent.name,
+        label=run_label(checkpoint),
         seed=args.seed,
         base_dir=resolve_checkpoint(args.base) if args.base else None,
         split=args.split,
