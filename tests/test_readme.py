@@ -22,6 +22,8 @@ def test_readme_python_blocks_run_as_written(tmp_path):
     assert "trainable params: 8,190" in done.stdout
     assert (tmp_path / "adapters" / "cyclist" / "adapter_config.json").is_file()
     assert (tmp_path / "adapters" / "truck" / "adapter_model.safetensors").is_file()
+    assert (tmp_path / "adapters" / "own" / "cyclist" / "adapter_model.safetensors").is_file()
+    assert list((tmp_path / "runs" / "cyclist").glob("checkpoint-*/cyclist/adapter_model.safetensors"))
 
 
 def test_readme_cli_line_names_every_command():
