@@ -138,6 +138,8 @@ def _load(args, **overrides):
     config = load_experiment_config(args.config, overrides=overrides)
     if args.output_dir is not None:
         config.output_dir = args.output_dir
+    # Relative paths in the YAML resolve against the working directory: say where the data is read from.
+    print(f"peft-motion {args.command}: data root {config.data_root}", file=sys.stderr)
     if config.torch_threads:
         import torch
 

@@ -205,6 +205,8 @@ def test_adapt_takes_epochs_and_max_steps_overrides(tiny_experiment, tmp_path, c
     out = tiny_experiment.parent / "out" / "adapt" / "mosa" / "n4"
     for seed, override in ((1, ["--epochs", "1"]), (2, ["--max-steps", "1"])):  # the YAML says 2 epochs of 1 step
         assert main([*adapt, "--seed", str(seed), *override]) == 0
+        data_root = load_experiment_config(tiny_experiment).data_root
+        assert capsys.readouterr().err.count(f"peft-motion adapt: data root {data_root}\n") == 1
         assert json.loads((out / f"seed{seed}" / "results.json").read_text())["epochs"] == 1.0
     capsys.readouterr()
     assert main([*adapt, "--epochs", "0"]) == 2
