@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 
-__all__ = ["WEIGHTS_NAME", "ZOO_ENV", "check_local_path", "list", "load", "path", "zoo_dir"]
+__all__ = ["WEIGHTS_NAME", "ZOO_ENV", "check_local_path", "list", "load", "path", "resolve", "zoo_dir"]
 
 ZOO_ENV = "PEFT_MOTION_ZOO"
 WEIGHTS_NAME = "model.safetensors"
@@ -79,6 +79,15 @@ def check_local_path(name_or_path) -> None:
             f"{text}: no such folder (a local path, so the Hub was not asked). Model-zoo folder {zoo_dir()}: "
             f"{_entries_hint(text)} (peft_motion.zoo.load(name) loads an entry by name)"
         )
+
+
+def resolve(name_or_path):
+    """``name_or_path`` as ``from_pretrained`` should read it: an existing path or a Hub id as it is, an entry name
+    without such a local folder as the entry's folder; a missing local-looking path raises (``check_local_path``)."""
+    check_local_path(name_or_path)
+    if isinstance(name_or_path, str) and not Path(name_or_path).exists() and name_or_path in list():
+        return path(name_or_path)
+    return name_or_path
 
 
 def load(name: str, **kwargs):

@@ -103,8 +103,11 @@ def load_model(config: ExperimentConfig, checkpoint: str | Path):
         from peft import PeftModel
 
         import peft_motion  # noqa: F401  (registers the MoSA / parallel PEFT methods)
+        from peft_motion import zoo
 
         base_path = json.loads(adapter_config.read_text()).get("base_model_name_or_path")
+        if base_path and not Path(base_path).exists() and base_path in zoo.list():
+            base_path = zoo.path(base_path)  # an adapter of a zoo base records the entry's name
         if not base_path or not (Path(base_path).is_file() or (Path(base_path) / "config.json").is_file()):
             raise ConfigError(
                 f"{checkpoint}: adapter's base model {base_path!r} is not a saved model folder or checkpoint file"

@@ -391,6 +391,12 @@ class AdditiveTuner(BaseTuner):
                 )
 
     def _prepare_adapter_config(self, peft_config: PeftConfig, model_config: dict) -> PeftConfig:
+        from peft_motion.tuners.cards import portable_base_name
+
+        # a base loaded from the model zoo's folder is recorded by its entry name: a pushed adapter stays loadable
+        entry = portable_base_name(peft_config.base_model_name_or_path)
+        if entry and "/" not in entry:
+            peft_config.base_model_name_or_path = entry
         # groups (or, with no target given at all, the model type's default groups) become module names
         if peft_config.groups is not None or peft_config.target_modules is None:
             names, groups = resolve_groups(self.model, model_config, peft_config.groups, tuple(self.layers_mapping))

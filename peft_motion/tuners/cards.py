@@ -32,7 +32,7 @@ def portable_base_name(name_or_path: str | None) -> str | None:
         if resolved.parent == zoo.zoo_dir().resolve() and resolved.name in zoo.list():
             return resolved.name
         return None
-    return name_or_path if _HUB_ID.match(name_or_path) else None
+    return name_or_path if _HUB_ID.match(name_or_path) or name_or_path in zoo.list() else None
 
 
 def adapter_card(adapter_config: dict, metrics: dict | None = None, trainable: int | None = None) -> str:

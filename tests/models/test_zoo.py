@@ -59,3 +59,28 @@ def test_a_missing_local_path_names_itself_and_the_zoo_instead_of_the_hub(tiny_z
     zoo.check_local_path("user/model")  # a Hub repo id: left to transformers
     with pytest.raises(KeyError, match="did you mean 'ynet_sdd_trajnet'"):
         zoo.load("ynet_sdd_trajnt")
+
+
+def test_an_adapter_of_a_zoo_base_records_the_entry_name_and_reloads_by_it(tiny_zoo, tmp_path, monkeypatch):
+    import json
+
+    from peft import PeftModel, get_peft_model
+
+    from peft_motion import MoSAConfig
+
+    root, trained = tiny_zoo
+    monkeypatch.chdir(tmp_path)
+    base = YNet.from_pretrained(root / "ynet_sdd_trajnet")  # loaded by its path
+    model = get_peft_model(base, MoSAConfig(r=1, groups=["encoder"]))
+    model.save_pretrained(tmp_path / "adapter")
+    saved = json.loads((tmp_path / "adapter" / "adapter_config.json").read_text())
+    assert saved["base_model_name_or_path"] == "ynet_sdd_trajnet"  # portable: not this machine's path
+    by_name = YNet.from_pretrained("ynet_sdd_trajnet")  # an entry name loads the zoo's folder
+    torch.testing.assert_close(by_name.state_dict(), trained.state_dict())
+    reloaded = PeftModel.from_pretrained(by_name, tmp_path / "adapter")
+    assert reloaded.peft_config["default"].base_model_name_or_path == "ynet_sdd_trajnet"
+    other = YNet(YNetConfig.from_preset("sdd_shortterm", **TINY_CHANNELS))
+    other.save_pretrained(tmp_path / "elsewhere" / "mine")  # tmp_path is the zoo
+    mine = YNet.from_pretrained(tmp_path / "elsewhere" / "mine")
+    recorded = get_peft_model(mine, MoSAConfig(r=1, groups=["encoder"])).peft_config["default"]
+    assert recorded.base_model_name_or_path == mine.name_or_path  # not a zoo folder: as transformers recorded it

@@ -495,12 +495,12 @@ class YNetPreTrainedModel(PreTrainedModel):
 
     @classmethod
     def from_pretrained(cls, pretrained_model_name_or_path, *args, **kwargs):
-        """``PreTrainedModel.from_pretrained``; a local-looking path that does not exist is a ``FileNotFoundError``
-        naming it and listing the model zoo (see :func:`peft_motion.zoo.check_local_path`)."""
-        from peft_motion.zoo import check_local_path
+        """``PreTrainedModel.from_pretrained``; it also takes a model-zoo entry name (``"ynet_sdd_trajnet"``, when no
+        local folder has that name), and a local-looking path that does not exist is a ``FileNotFoundError`` naming
+        it and listing the zoo (see :func:`peft_motion.zoo.resolve`)."""
+        from peft_motion.zoo import resolve
 
-        check_local_path(pretrained_model_name_or_path)
-        return super().from_pretrained(pretrained_model_name_or_path, *args, **kwargs)
+        return super().from_pretrained(resolve(pretrained_model_name_or_path), *args, **kwargs)
 
     @classmethod
     def from_official_checkpoint(
