@@ -47,3 +47,24 @@ def test_tutorials_point_at_the_config_that_runs_on_the_shipped_data():
     text = (REPO / "tutorials" / "03_few_shot_protocol.ipynb").read_text()
     assert "benchmark experiments/sdd_ped_to_biker_real.yaml" in text
     assert "benchmark experiments/sdd_ped_to_biker.yaml" not in text
+
+
+def test_without_import_peft_motion_the_libraries_say_what_the_readme_quotes(tmp_path):
+    from peft import get_peft_model
+
+    from peft_motion import MoSAConfig, YNet, YNetConfig
+
+    channels = {"encoder_channels": [4, 4, 8, 8, 8], "decoder_channels": [8, 8, 8, 4, 4]}
+    base = YNet(YNetConfig.from_preset("sdd_shortterm", **channels))
+    base.save_pretrained(tmp_path / "base")
+    get_peft_model(base, MoSAConfig(r=1, groups=["encoder"])).save_pretrained(tmp_path / "adapter")
+    script = (
+        "import torch\nfrom transformers import AutoModel\nfrom peft import PeftModel\n"
+        "for load in (lambda: AutoModel.from_pretrained('base'), "
+        "lambda: PeftModel.from_pretrained(torch.nn.Linear(1, 1), 'adapter')):\n"
+        "    try:\n        load()\n    except Exception as error:\n        print(type(error).__name__, error)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, check=True)
+    readme = (REPO / "README.md").read_text()
+    assert "does not recognize this architecture" in done.stdout and "does not recognize this architecture" in readme
+    assert "KeyError 'MOSA'" in done.stdout and "`KeyError: 'MOSA'`" in readme
