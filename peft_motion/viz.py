@@ -19,6 +19,7 @@ __all__ = [
     "plot_forecast",
     "plot_goal_change",
     "plot_learning_curve",
+    "plot_learning_curves",
     "save_figure",
 ]
 
@@ -157,6 +158,47 @@ def plot_learning_curve(points: Sequence[dict], prefix: str = "eval_min_"):
     ax.grid(alpha=0.3)
     if names:
         ax.legend(fontsize=8)
+    figure.tight_layout()
+    return figure
+
+
+def plot_learning_curves(curves: Sequence[Sequence[dict]], metric: str, selected: Sequence = (), title: str = ""):
+    """Several runs' learning curves (one list of :class:`~peft_motion.training.trainer.LearningCurve` points per
+    seed) on one axis against the epoch: the validation ``metric`` (e.g. ``eval_min_fde_20``) as the mean over the
+    runs that reached each epoch with a band of ± one std, each run thin behind it; the mean training ``loss`` on a
+    second axis; the ``selected`` epochs (one per run, None for the last) marked on the mean curve. Epoch 0 is the
+    base before any step."""
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(6.5, 3.8), dpi=100)
+    ax = figure.add_subplot()
+    by_epoch, losses = {}, {}
+    for points in curves:
+        xs = [float(p["epoch"]) for p in points if metric in p]
+        ax.plot(xs, [p[metric] for p in points if metric in p], color="tab:blue", alpha=0.25, linewidth=0.8)
+        for p in points:
+            if metric in p:
+                by_epoch.setdefault(round(float(p["epoch"]), 6), []).append(float(p[metric]))
+            if "loss" in p:
+                losses.setdefault(round(float(p["epoch"]), 6), []).append(float(p["loss"]))
+    epochs = sorted(by_epoch)
+    mean = np.array([np.mean(by_epoch[e]) for e in epochs])
+    std = np.array([np.std(by_epoch[e]) for e in epochs])
+    ax.plot(epochs, mean, color="tab:blue", linewidth=2, label=f"validation {metric.removeprefix('eval_')}")
+    ax.fill_between(epochs, mean - std, mean + std, color="tab:blue", alpha=0.15, linewidth=0)
+    marks = [round(float(e), 6) for e in selected if e is not None and round(float(e), 6) in by_epoch]
+    ax.plot(marks, [np.mean(by_epoch[e]) for e in marks], "v", color="tab:red", label="selected epochs", zorder=5)
+    ax.set_xlabel("epoch (0: the base before any step)")
+    ax.set_ylabel("validation error (original px)")
+    ax.grid(alpha=0.3)
+    if losses:
+        loss_ax = ax.twinx()
+        loss_epochs = sorted(losses)
+        loss_ax.plot(loss_epochs, [np.mean(losses[e]) for e in loss_epochs], color="tab:gray", linestyle="--")
+        loss_ax.set_ylabel("training loss (mean over runs)", color="tab:gray")
+        loss_ax.ticklabel_format(axis="y", useOffset=False)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title(title or f"{len(curves)} runs", fontsize=10)
     figure.tight_layout()
     return figure
 

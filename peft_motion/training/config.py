@@ -69,7 +69,10 @@ class DataConfig:
     (a checkpoint for ``peft_motion.data.scenes.load_smp_segmentation``) segments the scene images instead
     (SDD ``reference.jpg``, inD ``XX_background.png``), ``segmentation_trust_pickle`` allowing the authors'
     pickled file. Level 5 (``dataset: l5``) uses ``source``, ``target``, ``validation`` and ``test`` as zarr
-    selections and ``raster`` for the raster options (``peft_motion.training.l5``).
+    selections and ``raster`` for the raster options (``peft_motion.training.l5``). ``split_seed`` seeds the
+    source split and the target's validation/test/pool split; ``split_seeds`` (distinct integers), when set,
+    makes a benchmark repeat the target split once per seed (the base and its source split stay those of
+    ``split_seed``), so that its spread includes which windows were drawn.
     """
 
     dataset: str = "sdd"
@@ -86,6 +89,7 @@ class DataConfig:
     target_test: int | None = None
     n_target_rule: str = "first"
     split_seed: int = 1
+    split_seeds: tuple[int, ...] | None = None
     synthetic_seed: int | None = None
     segmentation: str | None = None
     segmentation_trust_pickle: bool = False
@@ -459,6 +463,16 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
         raise _fail(path, "data.crop_size", f"expected a multiple of 32 (Y-Net's 5 poolings), got {data.crop_size}")
     data.target_val = _number(path, "data.target_val", data.target_val, low=0)
     data.split_seed = _number(path, "data.split_seed", data.split_seed, integer=True)
+    if data.split_seeds is not None:
+        seeds = data.split_seeds
+        if not isinstance(seeds, (list, tuple)) or not seeds:
+            raise _fail(path, "data.split_seeds", f"expected a non-empty list of integers, got {seeds!r}")
+        seeds = tuple(_number(path, "data.split_seeds", v, integer=True) for v in seeds)
+        if len(set(seeds)) != len(seeds):
+            raise _fail(path, "data.split_seeds", f"expected distinct seeds, got {list(seeds)} (a repeat is one split)")
+        if data.dataset == "l5":
+            raise _fail(path, "data.split_seeds", "Level 5 splits are set by the route selections; remove it")
+        data.split_seeds = seeds
     for name in ("source", "source_test", "target"):
         if not isinstance(getattr(data, name), dict):
             raise _fail(path, f"data.{name}", f"expected a mapping (a selection), got {getattr(data, name)!r}")

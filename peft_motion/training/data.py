@@ -341,10 +341,13 @@ def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resi
     )
 
 
-def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentData:
+def build_experiment_data(config: ExperimentConfig, model_config, target_split_seed: int | None = None) -> ExperimentData:
     """Load the windows and scene maps and cut the source/target splits; checks N_target fits.
 
-    Level 5 experiments get ``peft_motion.training.l5.L5ExperimentData`` (same attributes) instead.
+    The source split is seeded by ``data.split_seed``; the target's validation/test/pool split by
+    ``target_split_seed`` (one of ``data.split_seeds``) when given, else by ``data.split_seed`` too. Level 5
+    experiments get ``peft_motion.training.l5.L5ExperimentData`` (same attributes) instead; their route split is
+    fixed by the selections, so ``target_split_seed`` must be None.
     """
     from peft_motion.data.datasets import TrajectoryCollator
     from peft_motion.data.splits import random_split
@@ -352,6 +355,9 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     data = config.data
     if data.dataset == "l5":
         from peft_motion.training.l5 import build_l5_data
+
+        if target_split_seed is not None:
+            raise ConfigError(f"{config.path}: field 'data.split_seeds': Level 5 splits are set by the selections")
 
         return build_l5_data(config, model_config)
     root = _entry(config).root(config)
@@ -376,7 +382,8 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     if len(target_ids):
         target_test = data.target_test if data.target_test is not None else 0.2
         try:
-            target = random_split(target_ids, val=data.target_val, test=target_test, seed=data.split_seed)
+            target_seed = data.split_seed if target_split_seed is None else target_split_seed
+            target = random_split(target_ids, val=data.target_val, test=target_test, seed=target_seed)
         except ValueError as error:
             raise ConfigError(f"{config.path}: fields 'data.target_val'/'data.target_test': {error}") from None
         check_n_target(config, len(target.train))

@@ -9,10 +9,11 @@ loaded back with ``load_model``, which checks that a checkpoint fits the configu
 import json
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from transformers import EarlyStoppingCallback, set_seed
+import numpy as np
+from transformers import set_seed
 from transformers.trainer_utils import get_last_checkpoint
 
 from peft_motion.training.config import ConfigError, ExperimentConfig, MethodSpec, TrainConfig, check_checkpoint_fits
@@ -23,6 +24,7 @@ __all__ = [
     "AdaptationResult",
     "adapt",
     "evaluate",
+    "evaluate_windows",
     "load_model",
     "model_config",
     "new_model",
@@ -102,6 +104,7 @@ def train(
         f"min_{evaluation.val_metric}_{evaluation.num_samples}", selection_window, settings.early_stop
     )
     evaluate_each_epoch = data_val is not None
+    last = get_last_checkpoint(str(output_dir)) if resume and output_dir.is_dir() else None
     per_steps = {}
     if settings.eval_steps:
         per_steps = {
@@ -124,6 +127,8 @@ def train(
         show_progress=config.show_progress,
         max_grad_norm=settings.max_grad_norm or 0.0,  # 0: no clipping
         dataloader_num_workers=settings.dataloader_workers,
+        # The learning curve starts at the base (step 0); a resumed run has that point in its restored log.
+        eval_on_start=evaluate_each_epoch and last is None,
         **per_steps,
         **({"metric_for_best_model": metric} if evaluate_each_epoch else {}),
     )
@@ -144,7 +149,6 @@ def train(
         validation_metric=evaluation.val_metric,
         callbacks=[*callbacks, LearningCurve()] if evaluate_each_epoch else [],
     )
-    last = get_last_checkpoint(str(output_dir)) if resume and output_dir.is_dir() else None
     trainer.train(resume_from_checkpoint=last)
     return trainer
 
@@ -160,12 +164,29 @@ def with_ttst(model, enabled: bool = True):
 
 def evaluate(trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "test") -> dict[str, float]:
     """Top-K metrics on ``dataset`` averaged over ``num_rounds`` sampling rounds (keys without the prefix)."""
+    return evaluate_windows(trainer, dataset, num_rounds, prefix)[0]
+
+
+def evaluate_windows(
+    trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "test"
+) -> tuple[dict[str, float], dict[str, list]]:
+    """:func:`evaluate`'s metrics and every window's errors: ``{"ids": [sample_id, ...], "min_ade_K": [[round
+    errors], ...], "min_fde_K": ...}`` (original units, 3 decimals; one row per window, one column per round; the
+    joint variants are left out). The sampling draws depend on the trainer's seed, the round and the batch's
+    first window only, so every model evaluated with one seed on one dataset gets the same random numbers."""
+    from transformers import EvalPrediction
+
     trainer.num_rounds = num_rounds
-    trainer.remove_callback(EarlyStoppingCallback)  # it would look for the validation metric in test metrics
-    metrics = trainer.evaluate(dataset, metric_key_prefix=prefix)
-    return {
-        key.removeprefix(f"{prefix}_"): value for key, value in metrics.items() if key.startswith(f"{prefix}_min_")
+    output = trainer.predict(dataset, metric_key_prefix=prefix)
+    metrics = {
+        key.removeprefix(f"{prefix}_"): value
+        for key, value in output.metrics.items()
+        if key.startswith(f"{prefix}_min_")
     }
+    errors = trainer.window_errors(EvalPrediction(predictions=output.predictions, label_ids=output.label_ids))
+    windows = {"ids": np.asarray(output.label_ids[3]).astype(np.int64).tolist()}
+    windows.update({name: np.round(v, 3).tolist() for name, v in errors.items() if "joint" not in name})
+    return metrics, windows
 
 
 def evaluation_trainer(model, config: ExperimentConfig, collator, output_dir: Path, seed: int = 1) -> MotionTrainer:
@@ -256,9 +277,22 @@ class AdaptationResult:
     best_validation: float | None  # its best value
     wall_s: float
     model_dir: str
+    selected_step: int | None = None  # the optimiser step of the kept weights (None: the last)
+    selected_epoch: float | None = None
+    per_window: dict = field(default_factory=dict)  # the test errors of every window and round (evaluate_windows)
 
     def record(self) -> dict:
         return dict(vars(self))
+
+
+def _selected(trainer: MotionTrainer) -> tuple[int | None, float | None]:
+    """The step and epoch of the checkpoint that model selection kept."""
+    checkpoint = trainer.state.best_model_checkpoint
+    if not checkpoint:
+        return None, None
+    step = int(Path(checkpoint).name.rsplit("-", 1)[-1])
+    epoch = next((entry.get("epoch") for entry in trainer.state.log_history if entry.get("step") == step), None)
+    return step, epoch
 
 
 def adapt(
@@ -302,7 +336,8 @@ def adapt(
         seed=seed,
         selection_window=method.selection_window or config.adapt.selection_window,
     )
-    metrics = evaluate(trainer, data.target_test, config.evaluation.num_rounds)
+    metrics, per_window = evaluate_windows(trainer, data.target_test, config.evaluation.num_rounds)
+    selected_step, selected_epoch = _selected(trainer)
     model_dir = run_dir / "model"
     trainer.save_model(str(model_dir))
     if trainer.is_world_process_zero():
@@ -324,6 +359,9 @@ def adapt(
         best_validation=trainer.state.best_metric,
         wall_s=round(time.perf_counter() - start, 2),
         model_dir=str(model_dir),
+        selected_step=selected_step,
+        selected_epoch=selected_epoch,
+        per_window=per_window,
     )
 
 
@@ -334,11 +372,16 @@ def generalization_error(
     work_dir: Path,
     pretrained: Path | None = None,
     split: str = "target_test",
-):
-    """Metrics of the pretrained model, not adapted, on ``split`` (the target test set: the generalization error;
-    ``source_test``: the base on its own domain) and its parameter count."""
+) -> dict:
+    """The pretrained model, not adapted, on ``split`` (the target test set: the generalization error;
+    ``source_test``: the base on its own domain): ``metrics``, ``per_window`` (:func:`evaluate_windows`),
+    ``total`` (its parameter count) and, on the target test set, ``validation``: the target validation windows'
+    errors over the test's ``num_rounds`` rounds, from which the validation's own sampling noise is measured."""
     model = load_model(config, pretrained or pretrained_checkpoint(config))
     trainer = evaluation_trainer(model, config, data.collator, work_dir, seed=seed)
-    return evaluate(trainer, getattr(data, split), config.evaluation.num_rounds), sum(
-        p.numel() for p in model.parameters()
-    )
+    rounds = config.evaluation.num_rounds
+    metrics, per_window = evaluate_windows(trainer, getattr(data, split), rounds)
+    result = {"metrics": metrics, "per_window": per_window, "total": sum(p.numel() for p in model.parameters())}
+    if split == "target_test" and data.target_val is not None and len(data.target_val):
+        result["validation"] = evaluate_windows(trainer, data.target_val, rounds, prefix="val")[1]
+    return result

@@ -13,7 +13,9 @@ the loop (each Trainer spans all of them); only the main process writes.
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
+import numpy as np
 import torch
 from accelerate import PartialState
 from tqdm.auto import tqdm
@@ -30,7 +32,7 @@ from peft_motion.training.experiment import (
 from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, write_tables
 
 
-__all__ = ["BenchmarkResult", "plan_runs", "plot_adaptation", "run_benchmark", "write_plots"]
+__all__ = ["BenchmarkResult", "Run", "SplitData", "plan_runs", "plot_adaptation", "run_benchmark", "split_seeds", "write_plots"]
 
 _REFERENCE_SPLITS = {GENERALIZATION: "target_test", OWN_DOMAIN: "source_test"}
 """The runs of the unadapted base, and the split each is evaluated on."""
@@ -50,15 +52,44 @@ class BenchmarkResult:
     plots: list[Path] = field(default_factory=list)
 
 
-def plan_runs(config: ExperimentConfig, own_domain: bool = False) -> list[tuple[str, int, int]]:
-    """``(method, n_target, seed)`` of every run: first the base's error on its own domain (with ``own_domain``: the
-    data has a source test set; one run, the first seed) and its generalization error (``n_target = 0``, every
-    seed), then seed by seed each method at its N_target, so that an interrupted benchmark has whole seeds."""
-    seeds = config.adapt.seeds
-    runs = [(OWN_DOMAIN, 0, seeds[0])] if own_domain and seeds else []
-    runs += [(GENERALIZATION, 0, seed) for seed in seeds]
+class Run(NamedTuple):
+    """One run of a benchmark. ``split`` is the target split's seed when ``data.split_seeds`` is set, else None
+    (the one split of ``data.split_seed``)."""
+
+    method: str
+    n_target: int
+    seed: int
+    split: int | None = None
+
+    @property
+    def id(self) -> str:
+        return run_id(self.method, self.n_target, self.seed, self.split)
+
+    @property
+    def folder(self) -> str:
+        return self.id
+
+
+def split_seeds(config: ExperimentConfig) -> tuple[int | None, ...]:
+    """The target splits a benchmark repeats: ``data.split_seeds``, or ``(None,)`` for the one split of
+    ``data.split_seed``."""
+    return tuple(config.data.split_seeds) if config.data.split_seeds else (None,)
+
+
+def plan_runs(config: ExperimentConfig, own_domain: bool = False) -> list[Run]:
+    """Every :class:`Run`: first the base's error on its own domain (with ``own_domain``: the data has a source test
+    set; one run, the first seed of the first split: the source split does not depend on the target's) and its
+    generalization error (``n_target = 0``, every seed of every split), then split by split and seed by seed each
+    method at its N_target, so that an interrupted benchmark has whole seeds."""
+    seeds, splits = config.adapt.seeds, split_seeds(config)
+    runs = [Run(OWN_DOMAIN, 0, seeds[0], splits[0])] if own_domain and seeds else []
+    runs += [Run(GENERALIZATION, 0, seed, split) for split in splits for seed in seeds]
     runs += [
-        (m.name, n, seed) for seed in seeds for m in config.adapt.methods for n in m.n_target or config.adapt.n_target
+        Run(m.name, n, seed, split)
+        for split in splits
+        for seed in seeds
+        for m in config.adapt.methods
+        for n in m.n_target or config.adapt.n_target
     ]
     return runs
 
@@ -69,28 +100,48 @@ def _ensure_pretrained(config: ExperimentConfig, data, resume: bool = True) -> P
     return pretrain(config, data, resume=resume)
 
 
-def run_settings(config: ExperimentConfig, run: tuple[str, int, int], pretrained: Path) -> str:
+def run_settings(config: ExperimentConfig, run: Run, pretrained: Path) -> str:
     """The digest of the settings a run's result depends on (stored with its row of ``results.jsonl``)."""
     from peft_motion.training.provenance import adaptation_settings, generalization_settings, settings_digest
 
-    method, n_target, seed = run
-    if method == GENERALIZATION:
-        return settings_digest({**generalization_settings(config, pretrained), "seed": seed})
-    if method == OWN_DOMAIN:
-        split = _REFERENCE_SPLITS[OWN_DOMAIN]
-        return settings_digest({**generalization_settings(config, pretrained), "seed": seed, "split": split})
-    return settings_digest(adaptation_settings(config, config.method(method), n_target, seed, pretrained))
+    split = {} if run.split is None else {"target_split": run.split}
+    if run.method == GENERALIZATION:
+        return settings_digest({**generalization_settings(config, pretrained), "seed": run.seed, **split})
+    if run.method == OWN_DOMAIN:
+        where = _REFERENCE_SPLITS[OWN_DOMAIN]
+        return settings_digest({**generalization_settings(config, pretrained), "seed": run.seed, "split": where})
+    settings = adaptation_settings(config, config.method(run.method), run.n_target, run.seed, pretrained)
+    return settings_digest({**settings, **split})
 
 
-def _run_one(config: ExperimentConfig, data, run: tuple[str, int, int], pretrained: Path, resume: bool = True) -> dict:
-    method, n_target, seed = run
-    run_dir = config.output_dir / "runs" / method / f"n{n_target}" / f"seed{seed}"
-    if method in _REFERENCE_SPLITS:
-        metrics, total = generalization_error(config, data, seed, run_dir, pretrained, split=_REFERENCE_SPLITS[method])
-        record = {"method": method, "n_target": 0, "seed": seed, "metrics": metrics, "trainable": 0, "total": total}
+def _run_one(config: ExperimentConfig, data, run: Run, pretrained: Path, resume: bool = True) -> dict:
+    run_dir = config.output_dir / "runs" / run.folder
+    if run.method in _REFERENCE_SPLITS:
+        result = generalization_error(config, data, run.seed, run_dir, pretrained, split=_REFERENCE_SPLITS[run.method])
+        record = {"method": run.method, "n_target": 0, "seed": run.seed, "trainable": 0, **result}
     else:
-        record = adapt(config, data, config.method(method), n_target, seed, run_dir, pretrained, resume).record()
+        method = config.method(run.method)
+        record = adapt(config, data, method, run.n_target, run.seed, run_dir, pretrained, resume).record()
+    if run.split is not None:
+        record["split"] = run.split
     return {**record, "settings": run_settings(config, run, pretrained)}
+
+
+class SplitData:
+    """The experiment's datasets of each target split, built on first use (the windows are read once per split).
+    ``data``, when given, is the datasets of ``data.split_seed``'s split."""
+
+    def __init__(self, config: ExperimentConfig, data=None):
+        self.config = config
+        key = config.data.split_seed if config.data.split_seeds else None
+        self.built = {key: data} if data is not None else {}
+
+    def __call__(self, split: int | None):
+        if split not in self.built:
+            from peft_motion.training.data import build_experiment_data
+
+            self.built[split] = build_experiment_data(self.config, model_config(self.config), target_split_seed=split)
+        return self.built[split]
 
 
 _WORKER = {}
@@ -99,28 +150,25 @@ _WORKER = {}
 def _worker_setup(config: ExperimentConfig, pretrained: Path, resume: bool = True) -> None:
     from transformers.utils import logging
 
-    from peft_motion.training.data import build_experiment_data
-
     torch.set_num_threads(config.torch_threads or 1)
     config = replace(config, show_progress=False)  # the main process shows one bar over the runs
     logging.disable_progress_bar()
-    data = build_experiment_data(config, model_config(config))
-    _WORKER.update(config=config, data=data, pretrained=pretrained, resume=resume)
+    _WORKER.update(config=config, data=SplitData(config), pretrained=pretrained, resume=resume)
 
 
-def _worker_run(run: tuple[str, int, int]) -> dict:
-    return _run_one(_WORKER["config"], _WORKER["data"], run, _WORKER["pretrained"], _WORKER["resume"])
+def _worker_run(run: Run) -> dict:
+    return _run_one(_WORKER["config"], _WORKER["data"](run.split), run, _WORKER["pretrained"], _WORKER["resume"])
 
 
 def _run_all(
-    config: ExperimentConfig, data, pending: list, pretrained: Path, workers: int, resume: bool, sink
+    config: ExperimentConfig, data: SplitData, pending: list, pretrained: Path, workers: int, resume: bool, sink
 ) -> None:
     """Run the pending runs, in this process or in ``workers`` worker processes, handing each record to ``sink`` as
     it finishes. On an interrupt (Ctrl-C, or SIGTERM: see :func:`_terminate_as_interrupt`) the records of runs that
     finished in a worker are still handed over, the workers are stopped, and the interrupt goes on."""
     if workers <= 1:
         for run in pending:
-            sink(_run_one(config, data, run, pretrained, resume))
+            sink(_run_one(config, data(run.split), run, pretrained, resume))
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -176,11 +224,11 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     With ``config.workers > 1`` (single-process launches only) the runs are spread over that many worker
     processes, each with ``torch_threads`` threads; the main process alone appends to the log.
     """
-    from peft_motion.training.data import build_experiment_data
     from peft_motion.training.provenance import move_aside
 
     state = PartialState()
-    data = data or build_experiment_data(config, model_config(config))
+    splits = SplitData(config, data)
+    data = splits(split_seeds(config)[0])
     log = ResultsLog(config.output_dir / "results.jsonl")
     if not resume and state.is_main_process and log.path.is_file():
         move_aside(log.path, "a fresh run was asked for (--no-resume)")
@@ -188,9 +236,9 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     pretrained = _ensure_pretrained(config, data, resume).resolve()
     source_test = getattr(data, "source_test", None)
     planned = plan_runs(config, own_domain=source_test is not None and len(source_test) > 0)
-    digests = {run_id(*run): run_settings(config, run, pretrained) for run in planned}
+    digests = {run.id: run_settings(config, run, pretrained) for run in planned}
     done = log.load(digests)
-    pending = [run for run in planned if run_id(*run) not in done]
+    pending = [run for run in planned if run.id not in done]
     workers = min(config.workers, len(pending)) if state.num_processes == 1 else 1
     progress = tqdm(
         total=len(pending),
@@ -202,12 +250,12 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     def sink(record: dict) -> None:
         if state.is_main_process:
             log.append(record)
-        progress.set_postfix_str(run_id(record["method"], record["n_target"], record["seed"]))
+        progress.set_postfix_str(run_id(record["method"], record["n_target"], record["seed"], record.get("split")))
         progress.update()
         state.wait_for_everyone()
 
     with _terminate_as_interrupt():
-        _run_all(config, data, pending, pretrained, workers, resume, sink)
+        _run_all(config, splits, pending, pretrained, workers, resume, sink)
     progress.close()
     records = list(log.load(digests).values())
     paths, plots = (None, None, ""), []
@@ -219,9 +267,11 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
             metrics=(f"min_fde_{k}", f"min_ade_{k}"),
             methods=[m.name for m in config.adapt.methods],
             unit=_metric_unit(config),
-            references=constant_velocity_rows(data, k),
+            references=constant_velocity_rows([splits(split) for split in split_seeds(config)], k),
+            paired_against=_full_fine_tuning(config),
+            val_rounds=config.evaluation.val_rounds,
         )
-        plots = write_plots(config, data)
+        plots = write_plots(config, data, records)
     state.wait_for_everyone()
     table_md, table_csv, markdown = paths
     return BenchmarkResult(
@@ -236,20 +286,28 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     )
 
 
-def constant_velocity_rows(data, k: int) -> dict[str, dict[str, float]]:
-    """Constant velocity on the target test set, as table rows: one guess, and the ``k``-guess fan (each scored
-    with the table's top-``k`` metric names). Empty for data without trajectories in pixels (Level 5)."""
+def _full_fine_tuning(config: ExperimentConfig) -> str | None:
+    """The name of the benchmark's first full fine-tuning method: the second reference of the paired comparisons."""
+    return next((m.name for m in config.adapt.methods if m.method == "full"), None)
+
+
+def constant_velocity_rows(splits: list, k: int) -> dict[str, dict[str, float]]:
+    """Constant velocity on the target test set of each split's data, averaged over the splits, as table rows: one
+    guess, and the ``k``-guess fan (each scored with the table's top-``k`` metric names). Empty for data without
+    trajectories in pixels (Level 5)."""
     from peft_motion.baselines import CV_FAN, constant_velocity_baselines
 
-    windows = getattr(data, "windows", None)
-    if windows is None or not hasattr(windows, "xy"):
+    if not splits or any(not hasattr(getattr(data, "windows", None), "xy") for data in splits):
         return {}
-    baselines = constant_velocity_baselines(windows, data.target_test.indices, k)
-    one, fan = baselines["constant_velocity"], baselines[f"constant_velocity_fan_{k}"]
+    scores = [constant_velocity_baselines(d.windows, d.target_test.indices, k) for d in splits]
     spread = f"±{CV_FAN['angle_spread']:g}°, ±{CV_FAN['speed_spread']:.0%} speed"
+    rows = {"constant velocity (1 guess)": ("constant_velocity", 1), f"constant velocity, {k}-guess fan ({spread})": (
+        f"constant_velocity_fan_{k}", k)}
     return {
-        "constant velocity (1 guess)": {f"min_{e}_{k}": one[f"min_{e}_1"] for e in ("ade", "fde")},
-        f"constant velocity, {k}-guess fan ({spread})": {f"min_{e}_{k}": fan[f"min_{e}_{k}"] for e in ("ade", "fde")},
+        label: {
+            f"min_{e}_{k}": float(np.mean([score[name][f"min_{e}_{guesses}"] for score in scores])) for e in ("ade", "fde")
+        }
+        for label, (name, guesses) in rows.items()
     }
 
 
@@ -321,17 +379,45 @@ def plot_adaptation(
     return paths
 
 
-def write_plots(config: ExperimentConfig, data) -> list[Path]:
+def write_plots(config: ExperimentConfig, data, records: list[dict] = ()) -> list[Path]:
     """The benchmark's figures (``<output_dir>/plots``): :func:`plot_adaptation` of each method's run at the largest
-    N_target with the first seed, where that run's model exists. None for data without scene maps (Level 5) or with
+    N_target with the first seed (of the first split), where that run's model exists, and :func:`plot_curves` of
+    every method and N_target. No forecast plots for data without scene maps (Level 5) or with
     ``evaluation.plot_scenes: 0``."""
+    paths = plot_curves(config, records)
     if config.data.dataset == "l5" or not config.evaluation.plot_scenes or not config.adapt.seeds:
-        return []
-    paths, seed = [], config.adapt.seeds[0]
+        return paths
+    seed, split = config.adapt.seeds[0], split_seeds(config)[0]
     for spec in config.adapt.methods:
         n_target = max(spec.n_target or config.adapt.n_target)
-        model_dir = config.output_dir / "runs" / spec.name / f"n{n_target}" / f"seed{seed}" / "model"
+        model_dir = config.output_dir / "runs" / Run(spec.name, n_target, seed, split).folder / "model"
         if (model_dir / "config.json").is_file() or (model_dir / "adapter_config.json").is_file():
             out = config.output_dir / "plots" / f"{spec.name}_n{n_target}.png"
             paths += plot_adaptation(config, data, model_dir, out, label=f"{spec.name}, N={n_target}", seed=seed)
+    return paths
+
+
+def plot_curves(config: ExperimentConfig, records: list[dict]) -> list[Path]:
+    """``<output_dir>/plots/curve_<method>_n<N>.png``: the learning curves of a method at one N_target over its
+    seeds and splits (``peft_motion.viz.plot_learning_curves``: validation metric from epoch 0, training loss,
+    the selected epochs), from each run's ``learning_curve.json``."""
+    import json
+
+    from peft_motion.viz import plot_learning_curves, save_figure
+
+    metric = f"eval_min_{config.evaluation.val_metric}_{config.evaluation.num_samples}"
+    paths, cells = [], {}
+    for record in records:
+        if record["method"] in _REFERENCE_SPLITS:
+            continue
+        run = Run(record["method"], int(record["n_target"]), record["seed"], record.get("split"))
+        curve = config.output_dir / "runs" / run.folder / "learning_curve.json"
+        if curve.is_file():
+            cell = cells.setdefault((run.method, run.n_target), ([], []))
+            cell[0].append(json.loads(curve.read_text()))
+            cell[1].append(record.get("selected_epoch"))
+    for (method, n_target), (curves, selected) in sorted(cells.items()):
+        title = f"{config.name}: {method}, N={n_target}, {len(curves)} runs (mean ± std)"
+        out = config.output_dir / "plots" / f"curve_{method}_n{n_target}.png"
+        paths.append(save_figure(plot_learning_curves(curves, metric, selected, title), out))
     return paths

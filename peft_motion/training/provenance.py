@@ -40,10 +40,15 @@ def _fields(obj, drop=()) -> dict:
     return {k: v for k, v in dataclasses.asdict(obj).items() if k not in drop}
 
 
+def _data_fields(config) -> dict:
+    """The data section without ``split_seeds``: each run is keyed by its own target split (``target_split``)."""
+    return _fields(config.data, drop=("split_seeds",))
+
+
 def pretrain_settings(config) -> dict:
     """What the pretrained model depends on: data, model, pretraining, precision and the validation sampling."""
     return {
-        "data": _fields(config.data),
+        "data": _data_fields(config),
         "model": _fields(config.model),
         "pretrain": _fields(config.pretrain, drop=("checkpoint",)),
         "precision": config.precision,
@@ -62,7 +67,7 @@ def pretrained_identity(config, pretrained: Path) -> str:
 def generalization_settings(config, pretrained: Path) -> dict:
     return {
         "pretrained": pretrained_identity(config, pretrained),
-        "data": _fields(config.data),
+        "data": _data_fields(config),
         "evaluation": _fields(config.evaluation),
         "precision": config.precision,
     }

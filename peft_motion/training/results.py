@@ -21,7 +21,7 @@ import numpy as np
 from peft_motion.data.cache import atomic_write
 
 
-__all__ = ["GENERALIZATION", "OWN_DOMAIN", "ResultsLog", "run_id", "summarize", "write_tables"]
+__all__ = ["GENERALIZATION", "OWN_DOMAIN", "ResultsLog", "paired_comparisons", "run_id", "summarize", "write_tables"]
 
 GENERALIZATION = "generalization"
 OWN_DOMAIN = "base_own_domain"
@@ -31,8 +31,9 @@ _REFERENCE_RUNS = {
 }
 
 
-def run_id(method: str, n_target: int, seed: int) -> str:
-    return f"{method}/n{n_target}/seed{seed}"
+def run_id(method: str, n_target: int, seed: int, split: int | None = None) -> str:
+    """``method/n<N>/seed<S>``, under ``split<K>/`` for the runs of a benchmark with ``data.split_seeds``."""
+    return f"{method}/n{n_target}/seed{seed}" if split is None else f"split{split}/{method}/n{n_target}/seed{seed}"
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -63,7 +64,7 @@ class ResultsLog:
                     f"{self.path}:{number}: skipping a line that is not JSON (interrupted write?): {line[:60]!r}"
                 )
                 continue
-            key = run_id(record["method"], record["n_target"], record["seed"])
+            key = run_id(record["method"], record["n_target"], record["seed"], record.get("split"))
             if digests is None or (key in digests and record.get("settings") == digests[key]):
                 records[key] = record
         return records
@@ -86,7 +87,7 @@ class ResultsLog:
 
 
 def summarize(records, metric: str) -> dict[tuple[str, int], dict]:
-    """``(method, n_target) -> {mean, std, runs, trainable}`` of ``metric`` over seeds (std with ddof=0)."""
+    """``(method, n_target) -> {mean, std, runs, trainable}`` of ``metric`` over splits × seeds (std with ddof=0)."""
     values = defaultdict(list)
     trainable = {}
     for record in records:
@@ -99,12 +100,44 @@ def summarize(records, metric: str) -> dict[tuple[str, int], dict]:
     }
 
 
+def _runs(records, method: str, n_target: int) -> list[dict]:
+    return [r for r in records if r["method"] == method and int(r["n_target"]) == n_target]
+
+
+def paired_comparisons(records, metric: str, methods: list[str], n_targets: list[int], against: str | None) -> dict:
+    """``(method, n_target, reference) -> PairedDifference | None`` for every adapted cell against the
+    generalization error and, when ``against`` names a method, against that method at the same N_target."""
+    from peft_motion.training.statistics import paired_difference
+
+    generalization = _runs(records, GENERALIZATION, 0)
+    comparisons = {}
+    for method in methods:
+        for n in n_targets:
+            runs = _runs(records, method, n)
+            if not runs:
+                continue
+            comparisons[method, n, GENERALIZATION] = paired_difference(runs, generalization, metric)
+            if against and method != against and _runs(records, against, n):
+                comparisons[method, n, against] = paired_difference(runs, _runs(records, against, n), metric)
+    return comparisons
+
+
+def _counts(records) -> tuple[int, int]:
+    return len({r.get("split") for r in records}), len({r["seed"] for r in records})
+
+
+def _metric_title(metric: str) -> str:
+    return f"Top-{metric.rsplit('_', 1)[-1]} {metric.split('_')[1].upper()}"
+
+
 def _markdown_table(
-    summary: dict, metric: str, methods: list[str], n_targets: list[int], unit: str, references: dict
+    summary: dict, metric: str, methods: list[str], n_targets: list[int], unit: str, references: dict, counts
 ) -> str:
+    splits, seeds = counts
+    spread = f"{splits} splits × {seeds} seeds" if splits > 1 else "seeds"
     header = ["method", "trainable params", *[f"N={n}" for n in n_targets]]
     lines = [
-        f"Top-{metric.rsplit('_', 1)[-1]} {metric.split('_')[1].upper()} ({unit}), mean ± std over seeds",
+        f"{_metric_title(metric)} ({unit}), mean ± std over {spread}",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
@@ -127,6 +160,61 @@ def _markdown_table(
     return "\n".join(lines)
 
 
+def _paired_table(comparisons: dict, metric: str, methods, n_targets, unit: str, against: str | None) -> str:
+    references = [(GENERALIZATION, "no adaptation"), *([(against, against)] if against else [])]
+    header = ["method", *[f"N={n} − {label}" for n in n_targets for _, label in references]]
+    lines = [
+        f"{_metric_title(metric)}, paired differences ({unit}): the method's error minus the reference's on the same "
+        "test windows, seeds and sampling draws; mean over splits of the mean over windows (each window averaged over "
+        "seeds and rounds), with its 95 % bootstrap interval (BCa, 9,999 resamples of the windows within each split). "
+        "* the interval excludes 0; negative: the method is better.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    for method in methods:
+        cells = []
+        for n in n_targets:
+            for name, _ in references:
+                key = (method, n, name)
+                cells.append("—" if key not in comparisons else str(comparisons[key] or "no per-window errors"))
+        if any(cell != "—" for cell in cells):
+            lines.append(f"| {method} | {' | '.join(cells)} |")
+    return "\n".join(lines)
+
+
+def _noise_lines(records, metric: str, comparisons: dict, unit: str, val_rounds: int) -> list[str]:
+    """What a reader needs to judge the differences: sampling noise of test and validation, the resolution."""
+    from peft_motion.training.statistics import sampling_noise, validation_noise
+
+    generalization = _runs(records, GENERALIZATION, 0)
+    lines = []
+    if len(generalization) > 1:
+        spread = float(np.std([r["metrics"][metric] for r in generalization]))
+        lines.append(
+            f"- Generalization row: std {spread:.2f} over {len(generalization)} runs of one model (goal sampling "
+            "and, across splits, which windows were drawn)."
+        )
+    test_noise = sampling_noise([r for r in records if r["method"] not in _REFERENCE_RUNS] + generalization, metric)
+    if test_noise is not None:
+        lines.append(f"- Test sampling noise: ± {test_noise:.2f} (std of one run's test value from goal sampling alone).")
+    val_noise = validation_noise(generalization, metric, val_rounds)
+    if val_noise is not None:
+        lines.append(
+            f"- Validation sampling noise: ± {val_noise:.2f} (std of one validation of the base, {val_rounds} "
+            "round(s), from goal sampling alone): model selection cannot tell apart epochs closer than that."
+        )
+    widths = [c.half_width for (_, _, name), c in comparisons.items() if c is not None and name == GENERALIZATION]
+    if widths:
+        lines.append(
+            f"- Resolution: differences below ≈ {float(np.median(widths)):.2f} {unit} are not resolved at this size "
+            "(median half-width of the 95 % intervals against no adaptation)."
+        )
+    if any(c is None for c in comparisons.values()):
+        lines.append("- Rows without per-window errors (written before they were stored) have no interval.")
+    return lines
+
+
 def write_tables(
     records,
     out_dir: str | os.PathLike,
@@ -134,10 +222,16 @@ def write_tables(
     unit: str = "original pixels",
     methods: list[str] | None = None,
     references: dict[str, dict[str, float]] | None = None,
+    paired_against: str | None = None,
+    val_rounds: int = 1,
 ) -> tuple[Path, Path, str]:
     """Write ``table.md`` and ``table.csv`` under ``out_dir``; returns both paths and the markdown text.
 
     ``references`` maps a row label to fixed metric values (no seeds), such as constant velocity on the test set.
+    Each metric gets the mean ± std table and, for every adapted cell, its paired difference against the
+    generalization error and against ``paired_against`` (a method name, full fine-tuning in the benchmark) with
+    95 % bootstrap intervals (``peft_motion.training.statistics``), the sampling noise and the resolution;
+    ``val_rounds`` is the validation's rounds, for its noise. The CSV has one row per cell, with the intervals.
     """
     records = list(records)
     references = references or {}
@@ -147,16 +241,49 @@ def write_tables(
     sections, rows = [], []
     for metric in metrics:
         summary = summarize(records, metric)
-        sections.append(_markdown_table(summary, metric, methods, n_targets, unit, references))
+        comparisons = paired_comparisons(records, metric, methods, n_targets, paired_against)
+        sections.append(
+            _markdown_table(summary, metric, methods, n_targets, unit, references, _counts(records))
+            + "\n\n"
+            + "\n".join(_noise_lines(records, metric, comparisons, unit, val_rounds))
+        )
+        if comparisons:
+            sections.append(_paired_table(comparisons, metric, methods, n_targets, unit, paired_against))
         rows += [
-            [label, 0, 0, metric, values[metric], 0.0, 1] for label, values in references.items() if metric in values
+            [label, 0, 0, metric, values[metric], 0.0, 1, 0, 0, *[""] * 6]
+            for label, values in references.items()
+            if metric in values
         ]
         for (method, n_target), stats in sorted(summary.items()):
-            rows.append([method, n_target, stats["trainable"], metric, stats["mean"], stats["std"], stats["runs"]])
+            splits, seeds = _counts(_runs(records, method, n_target))
+            paired = []
+            for name in (GENERALIZATION, paired_against):
+                c = comparisons.get((method, n_target, name))
+                paired += ["", "", ""] if c is None else [c.mean, c.low, c.high]
+            row = [method, n_target, stats["trainable"], metric, stats["mean"], stats["std"], stats["runs"]]
+            rows.append([*row, splits, seeds, *paired])
     markdown = "\n\n".join(sections) + "\n"
     buffer = io.StringIO()
     writer = csv.writer(buffer)
-    writer.writerow(["method", "n_target", "trainable_params", "metric", "mean", "std", "runs"])
+    writer.writerow(
+        [
+            "method",
+            "n_target",
+            "trainable_params",
+            "metric",
+            "mean",
+            "std",
+            "runs",
+            "splits",
+            "seeds",
+            "vs_generalization_mean",
+            "vs_generalization_low",
+            "vs_generalization_high",
+            "vs_full_mean",
+            "vs_full_low",
+            "vs_full_high",
+        ]
+    )
     writer.writerows(rows)
     out_dir = Path(out_dir)
     md_path, csv_path = out_dir / "table.md", out_dir / "table.csv"

@@ -95,7 +95,8 @@ class SmoothedSelection(TrainerCallback):
     Each evaluation gets ``eval_smoothed_<metric>``: the mean of the last ``window`` values, or ``inf`` while fewer
     than ``window`` exist (as the authors', no epoch before the window is full can be selected), which
     ``metric_for_best_model="smoothed_<metric>"`` and early stopping then read. Unlike the authors' code, the
-    checkpoint kept is the one of the epoch that scored best, not the weights of five epochs earlier.
+    checkpoint kept is the one of the epoch that scored best, not the weights of five epochs earlier. The evaluation
+    of the base before any step (``eval_on_start``, step 0) is not part of the window.
     Add it before :class:`EarlyStoppingCallback` so that the smoothed value exists when that one reads it.
     """
 
@@ -108,11 +109,13 @@ class SmoothedSelection(TrainerCallback):
     def on_train_begin(self, args, state, control, **kwargs):
         # A resumed run's earlier validations are in the restored log: the window continues where it stopped.
         key = f"eval_{self.metric}"
-        self.history = [float(entry[key]) for entry in state.log_history if key in entry]
+        self.history = [float(entry[key]) for entry in state.log_history if key in entry and entry.get("step")]
 
     def on_evaluate(self, args, state, control, metrics=None, **kwargs):
         value = (metrics or {}).get(f"eval_{self.metric}")
-        if value is not None:  # other evaluations (a test set with another prefix) are left alone
+        if value is not None and state.global_step == 0:  # the base before any step (``eval_on_start``)
+            metrics[f"eval_smoothed_{self.metric}"] = float("inf")  # a reference point, never in the window
+        elif value is not None:  # other evaluations (a test set with another prefix) are left alone
             self.history.append(float(value))
             recent = self.history[-self.window :]
             full = len(recent) == self.window
@@ -121,7 +124,10 @@ class SmoothedSelection(TrainerCallback):
 
 class LearningCurve(TrainerCallback):
     """Writes the validation curve (``learning_curve.json`` and a ``learning_curve.png`` of ADE / FDE per
-    evaluation) into the Trainer's output folder after every evaluation; ``copy_to`` copies them next to a model."""
+    evaluation) into the Trainer's output folder after every evaluation; ``copy_to`` copies them next to a model.
+
+    Each point has ``step``, ``epoch``, the validation metrics and ``loss``, the mean training loss logged at that
+    step (absent at step 0, the base before any step, which ``eval_on_start`` evaluates)."""
 
     NAMES = ("learning_curve.json", "learning_curve.png")
 
@@ -136,11 +142,13 @@ class LearningCurve(TrainerCallback):
         from peft_motion.data.cache import save_json
         from peft_motion.viz import plot_learning_curve, save_figure
 
+        losses = {entry["step"]: entry["loss"] for entry in state.log_history if "loss" in entry}
         points = [
             {
                 "step": entry["step"],
-                "epoch": entry.get("epoch"),
+                "epoch": entry.get("epoch") or 0.0,
                 **{k: v for k, v in entry.items() if k.startswith(self.metric_prefix)},
+                **({"loss": losses[entry["step"]]} if entry["step"] in losses else {}),
             }
             for entry in state.log_history
             if any(key.startswith(self.metric_prefix) for key in entry)
@@ -381,34 +389,43 @@ class MotionTrainer(Trainer):
         """Mean over agents, then rounds, of each top-K error in original units (``compute_metrics`` default).
 
         Heatmap forecasters: ``min_ade_K``, ``min_fde_K`` (the authors' convention: the FDE of the sampled goals) and
-        the joint best-of-K pair; the raster planner (K = 1): open-loop ADE / FDE over the available steps.
+        the joint best-of-K pair; the raster planner (K = 1): open-loop ADE / FDE over the available steps. A
+        goals-only validation reports ``min_fde_K`` alone.
         """
+        errors = self.window_errors(eval_prediction)
+        return {name: float(values.mean(axis=0).mean()) for name, values in errors.items()}
+
+    def window_errors(self, eval_prediction) -> dict[str, np.ndarray]:
+        """Every window's top-K errors in every sampling round: metric name -> ``(N, rounds)`` float64 array in
+        original units, rows in the order of ``eval_prediction.label_ids[3]`` (the windows' ``sample_id``)."""
         from peft_motion.training.l5 import open_loop_errors
 
         future, pixel_scale, availability = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.label_ids[:3])
         if len(eval_prediction.predictions) == 1:  # a goals-only validation
             goals = torch.as_tensor(np.asarray(eval_prediction.predictions[0]))
             goals = goals[:, None] if goals.ndim == 3 else goals
-            name = f"min_fde_{self.num_samples}"
-            fde = sum(
-                float(min_fde_k(goals[:, r], future[:, -1], pixel_scale).double().mean())
+            rounds = [
+                {f"min_fde_{self.num_samples}": min_fde_k(goals[:, r], future[:, -1], pixel_scale)}
                 for r in range(goals.shape[1])
-            )
-            return {name: fde / goals.shape[1]}
-        trajectories, goals = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.predictions)
-        if trajectories.ndim == 4:  # one round
-            trajectories, goals = trajectories[:, None], goals[:, None]
-        planner = not bool((availability == 1).all())
-        totals = dict.fromkeys(self.metric_names, 0.0)
-        for r in range(trajectories.shape[1]):
-            if planner:
-                ade, fde = open_loop_errors(trajectories[:, r, 0], future, availability)
-                errors = dict(zip(self.metric_names, (ade, fde, ade, fde)))
-            else:
-                errors = topk_displacement_errors(trajectories[:, r], goals[:, r], future, pixel_scale=pixel_scale)
-            for name in self.metric_names:
-                totals[name] += float(errors[name].double().mean()) / trajectories.shape[1]
-        return totals
+            ]
+        else:
+            trajectories, goals = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.predictions)
+            if trajectories.ndim == 4:  # one round
+                trajectories, goals = trajectories[:, None], goals[:, None]
+            planner = not bool((availability == 1).all())
+            rounds = []
+            for r in range(trajectories.shape[1]):
+                if planner:
+                    ade, fde = open_loop_errors(trajectories[:, r, 0], future, availability)
+                    rounds.append(dict(zip(self.metric_names, (ade, fde, ade, fde))))
+                else:
+                    rounds.append(
+                        topk_displacement_errors(trajectories[:, r], goals[:, r], future, pixel_scale=pixel_scale)
+                    )
+        return {
+            name: np.stack([torch.as_tensor(errors[name]).double().numpy() for errors in rounds], axis=1)
+            for name in rounds[0]
+        }
 
     def create_scheduler(self, num_training_steps: int, optimizer: torch.optim.Optimizer | None = None):
         if self.lr_scheduler is None:

@@ -112,7 +112,9 @@ def test_a_method_may_run_its_own_n_target_which_is_checked_and_planned_seed_by_
     config = load_experiment_config(_write(tmp_path, text))
     with pytest.raises(ConfigError, match=r"\[7\] larger than the target training set \(6"):
         check_n_target(config, 6)
-    assert plan_runs(config, own_domain=True) == [
+    runs = plan_runs(config, own_domain=True)
+    assert all(run.split is None for run in runs)
+    assert [tuple(run[:3]) for run in runs] == [
         ("base_own_domain", 0, 1),
         ("generalization", 0, 1),
         ("generalization", 0, 2),

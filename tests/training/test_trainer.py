@@ -109,15 +109,17 @@ def test_best_validation_ade_checkpoint_is_reloaded_at_the_end(tiny_setup, tmp_p
 
 
 def test_smoothed_selection_averages_the_last_window_of_validation_ades_once_it_is_full():
+    from types import SimpleNamespace
+
     callback = SmoothedSelection("min_ade_5", window=2)
     seen = []
-    for value in (5.0, 1.0, 9.0, 9.0):
+    for step, value in enumerate((0.5, 5.0, 1.0, 9.0, 9.0)):  # step 0: the base (eval_on_start), outside the window
         metrics = {"eval_min_ade_5": value}
-        callback.on_evaluate(None, None, None, metrics=metrics)
+        callback.on_evaluate(None, SimpleNamespace(global_step=step), None, metrics=metrics)
         seen.append(metrics["eval_smoothed_min_ade_5"])
-    assert seen == [float("inf"), 3.0, 5.0, 9.0]  # the first epoch can never be selected
+    assert seen == [float("inf"), float("inf"), 3.0, 5.0, 9.0]  # the first epoch can never be selected
     test_metrics = {"test_min_ade_5": 1.0}
-    callback.on_evaluate(None, None, None, metrics=test_metrics)  # another prefix: untouched, not recorded
+    callback.on_evaluate(None, SimpleNamespace(global_step=5), None, metrics=test_metrics)  # not recorded
     assert test_metrics == {"test_min_ade_5": 1.0} and len(callback.history) == 4
     assert selection_callbacks("min_ade_5", 1, None) == ("min_ade_5", [])
 
