@@ -91,6 +91,12 @@ def add_training_commands(subparsers) -> None:
         default=None,
         help="run and tabulate only these seeds (default: adapt.seeds); a later run with more seeds reuses these runs",
     )
+    benchmark.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        help="run and tabulate only these methods of adapt.methods (default: all); a later run with more reuses these",
+    )
     benchmark.set_defaults(handler=_benchmark)
 
     demo = subparsers.add_parser("demo", help="The whole protocol on the embedded synthetic world (CPU-sized).")
@@ -118,11 +124,22 @@ def _reporting_config_errors(handler):
 def _add_config(parser) -> None:
     parser.add_argument("config", type=Path, help="experiment YAML (see experiments/)")
     parser.add_argument("--output-dir", type=Path, default=None, help="override output_dir")
+    parser.add_argument(
+        "--set",
+        dest="settings",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one config field, dotted, with a YAML value (e.g. data.n_target_rule=random, precision=fp32, "
+        "adapt.methods.mosa.learning_rate=1e-3); repeatable, applied before validation",
+    )
 
 
 def _load(args, **overrides):
-    from peft_motion.training.config import load_experiment_config
+    from peft_motion.training.config import load_experiment_config, parse_setting
 
+    for setting in getattr(args, "settings", ()):
+        overrides = parse_setting(setting, overrides)
     config = load_experiment_config(args.config, overrides=overrides)
     if args.output_dir is not None:
         config.output_dir = args.output_dir
@@ -284,6 +301,8 @@ def _benchmark(args) -> int:
     config = _load(args)
     if args.seeds is not None:
         config.adapt.seeds = tuple(args.seeds)
+    if args.methods is not None:
+        config.adapt.methods = [config.method(name) for name in args.methods]
     result = run_benchmark(config, resume=args.resume)
     _print_benchmark(result)
     return 0

@@ -38,6 +38,7 @@ __all__ = [
     "check_checkpoint_fits",
     "check_n_target",
     "load_experiment_config",
+    "parse_setting",
 ]
 
 DATA_ROOT_ENV = "PEFT_MOTION_DATA_ROOT"
@@ -160,8 +161,11 @@ class MethodSpec:
 
 @dataclass
 class AdaptConfig(TrainConfig):
-    """The few-shot protocol: methods × ``n_target`` × ``seeds``, each trained with these settings."""
+    """The few-shot protocol: methods × ``n_target`` × ``seeds``, each trained with these settings. ``augment``
+    trains on the ×8 rotations and flips of the N_target windows (pretraining's augmentation; the authors'
+    adaptation does not augment): an epoch is then 8 passes' worth of steps."""
 
+    augment: bool = False
     methods: list[MethodSpec] = field(default_factory=list)
     n_target: tuple[int, ...] = (10, 20, 30)
     seeds: tuple[int, ...] = (1, 2, 3, 4, 5)
@@ -346,8 +350,34 @@ def _check_train(config: TrainConfig, path: Path, prefix: str) -> None:
         raise _fail(path, f"{prefix}.selection_window", f"expected an integer >= 1, got {config.selection_window!r}")
 
 
+def _merged(raw: dict, overrides: dict) -> dict:
+    """``raw`` with ``overrides`` merged in, mapping into mapping at every depth (a value replaces a value)."""
+    merged = dict(raw)
+    for key, value in overrides.items():
+        current = merged.get(key)
+        merged[key] = _merged(current, value) if isinstance(value, dict) and isinstance(current, dict) else value
+    return merged
+
+
+def parse_setting(setting: str, overrides: dict | None = None) -> dict:
+    """``overrides`` with one ``dotted.field=value`` setting added (the value read as YAML: ``1e-3`` a number,
+    ``[1, 2]`` a list, ``random`` a string), for :func:`load_experiment_config`."""
+    field_name, separator, text = setting.partition("=")
+    keys = field_name.strip().split(".")
+    if not separator or not all(keys):
+        raise ConfigError(f"--set {setting!r}: expected FIELD=VALUE with a dotted field, e.g. data.split_seed=2")
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ConfigError(f"--set {setting!r}: the value is not valid YAML: {error}") from None
+    for key in reversed(keys):
+        value = {key: value}
+    return _merged(overrides or {}, value)
+
+
 def load_experiment_config(path: str | os.PathLike, overrides: dict | None = None) -> ExperimentConfig:
-    """Read and validate an experiment YAML; ``overrides`` (section -> {key: value}) are applied first."""
+    """Read and validate an experiment YAML; ``overrides`` (nested mappings, merged into the file's at every
+    depth, see :func:`parse_setting`) are applied first."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: experiment config not found")
@@ -357,8 +387,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         raise ConfigError(f"{path}: not valid YAML: {error}") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(raw).__name__}")
-    for section, values in (overrides or {}).items():
-        raw[section] = {**(raw.get(section) or {}), **values} if isinstance(values, dict) else values
+    raw = _merged(raw, overrides or {})
     known = {
         "name",
         "output_dir",
@@ -469,7 +498,9 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
             raise _fail(path, "data.split_seeds", f"expected a non-empty list of integers, got {seeds!r}")
         seeds = tuple(_number(path, "data.split_seeds", v, integer=True) for v in seeds)
         if len(set(seeds)) != len(seeds):
-            raise _fail(path, "data.split_seeds", f"expected distinct seeds, got {list(seeds)} (a repeat is one split)")
+            raise _fail(
+                path, "data.split_seeds", f"expected distinct seeds, got {list(seeds)} (a repeat is one split)"
+            )
         if data.dataset == "l5":
             raise _fail(path, "data.split_seeds", "Level 5 splits are set by the route selections; remove it")
         data.split_seeds = seeds
@@ -477,7 +508,9 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
         if not isinstance(getattr(data, name), dict):
             raise _fail(path, f"data.{name}", f"expected a mapping (a selection), got {getattr(data, name)!r}")
     data.segmentation_trust_pickle = _boolean(path, "data.segmentation_trust_pickle", data.segmentation_trust_pickle)
-    config.pretrain.augment = _boolean(path, "pretrain.augment", config.pretrain.augment)
+    for section in ("pretrain", "adapt"):
+        settings = getattr(config, section)
+        settings.augment = _boolean(path, f"{section}.augment", settings.augment)
     adapt = config.adapt
     for name in ("n_target", "seeds"):
         values = getattr(adapt, name)

@@ -65,8 +65,8 @@ class ExperimentData:
         rule = self.config.data.n_target_rule
         return select_n_target(self.target_pool, n_target, rule=rule, seed=seed if rule == "random" else None)
 
-    def target_subset(self, n_target: int, seed: int):
-        return self.dataset(self.target_ids(n_target, seed))
+    def target_subset(self, n_target: int, seed: int, augment: bool = False):
+        return self.dataset(self.target_ids(n_target, seed), augment=augment)
 
 
 def ensure_synthetic_world(config: ExperimentConfig) -> Path:
@@ -341,7 +341,9 @@ def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resi
     )
 
 
-def build_experiment_data(config: ExperimentConfig, model_config, target_split_seed: int | None = None) -> ExperimentData:
+def build_experiment_data(
+    config: ExperimentConfig, model_config, target_split_seed: int | None = None
+) -> ExperimentData:
     """Load the windows and scene maps and cut the source/target splits; checks N_target fits.
 
     The source split is seeded by ``data.split_seed``; the target's validation/test/pool split by

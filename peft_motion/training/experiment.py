@@ -326,7 +326,7 @@ def adapt(
     model, summary = prepare_for_adaptation(model, method.method, verbose=config.show_progress, **method.options)
     trainer = train(
         model,
-        data.target_subset(n_target, seed),
+        data.target_subset(n_target, seed, augment=config.adapt.augment),
         data.target_val,
         data.collator,
         run_dir,

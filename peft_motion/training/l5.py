@@ -109,7 +109,9 @@ class L5ExperimentData:
         rule = self.config.data.n_target_rule
         return select_n_target(self.target_pool, n_target, rule=rule, seed=seed if rule == "random" else None)
 
-    def target_subset(self, n_target: int, seed: int) -> PlannerSamples:
+    def target_subset(self, n_target: int, seed: int, augment: bool = False) -> PlannerSamples:
+        if augment:
+            raise ConfigError(f"{self.config.path}: field 'adapt.augment': Level 5 rasters are not augmented")
         return PlannerSamples(self.target_rasters, self.target_ids(n_target, seed))
 
 

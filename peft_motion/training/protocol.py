@@ -32,7 +32,16 @@ from peft_motion.training.experiment import (
 from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, write_tables
 
 
-__all__ = ["BenchmarkResult", "Run", "SplitData", "plan_runs", "plot_adaptation", "run_benchmark", "split_seeds", "write_plots"]
+__all__ = [
+    "BenchmarkResult",
+    "Run",
+    "SplitData",
+    "plan_runs",
+    "plot_adaptation",
+    "run_benchmark",
+    "split_seeds",
+    "write_plots",
+]
 
 _REFERENCE_SPLITS = {GENERALIZATION: "target_test", OWN_DOMAIN: "source_test"}
 """The runs of the unadapted base, and the split each is evaluated on."""
@@ -301,11 +310,14 @@ def constant_velocity_rows(splits: list, k: int) -> dict[str, dict[str, float]]:
         return {}
     scores = [constant_velocity_baselines(d.windows, d.target_test.indices, k) for d in splits]
     spread = f"±{CV_FAN['angle_spread']:g}°, ±{CV_FAN['speed_spread']:.0%} speed"
-    rows = {"constant velocity (1 guess)": ("constant_velocity", 1), f"constant velocity, {k}-guess fan ({spread})": (
-        f"constant_velocity_fan_{k}", k)}
+    rows = {
+        "constant velocity (1 guess)": ("constant_velocity", 1),
+        f"constant velocity, {k}-guess fan ({spread})": (f"constant_velocity_fan_{k}", k),
+    }
     return {
         label: {
-            f"min_{e}_{k}": float(np.mean([score[name][f"min_{e}_{guesses}"] for score in scores])) for e in ("ade", "fde")
+            f"min_{e}_{k}": float(np.mean([score[name][f"min_{e}_{guesses}"] for score in scores]))
+            for e in ("ade", "fde")
         }
         for label, (name, guesses) in rows.items()
     }

@@ -164,10 +164,12 @@ def _paired_table(comparisons: dict, metric: str, methods, n_targets, unit: str,
     references = [(GENERALIZATION, "no adaptation"), *([(against, against)] if against else [])]
     header = ["method", *[f"N={n} − {label}" for n in n_targets for _, label in references]]
     lines = [
-        f"{_metric_title(metric)}, paired differences ({unit}): the method's error minus the reference's on the same "
-        "test windows, seeds and sampling draws; mean over splits of the mean over windows (each window averaged over "
-        "seeds and rounds), with its 95 % bootstrap interval (BCa, 9,999 resamples of the windows within each split). "
-        "* the interval excludes 0; negative: the method is better.",
+        (
+            f"{_metric_title(metric)}, paired differences ({unit}): the method's error minus the reference's on the "
+            "same test windows, seeds and sampling draws; mean over splits of the mean over windows (each window "
+            "averaged over seeds and rounds), with its 95 % bootstrap interval (BCa, 9,999 resamples of the windows "
+            "within each split). * the interval excludes 0; negative: the method is better."
+        ),
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
@@ -197,7 +199,9 @@ def _noise_lines(records, metric: str, comparisons: dict, unit: str, val_rounds:
         )
     test_noise = sampling_noise([r for r in records if r["method"] not in _REFERENCE_RUNS] + generalization, metric)
     if test_noise is not None:
-        lines.append(f"- Test sampling noise: ± {test_noise:.2f} (std of one run's test value from goal sampling alone).")
+        lines.append(
+            f"- Test sampling noise: ± {test_noise:.2f} (std of one run's test value from goal sampling alone)."
+        )
     val_noise = validation_noise(generalization, metric, val_rounds)
     if val_noise is not None:
         lines.append(
