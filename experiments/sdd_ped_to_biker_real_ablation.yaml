@@ -1,6 +1,6 @@
 # The ablation of issue 24: which deviation from the paper hides MoSA's gain on the real SDD cyclists?
 # experiments/sdd_ped_to_biker_real.yaml with the benchmark's statistics switched on (2 target splits x 3 seeds,
-# 10 test rounds, per-window errors and paired intervals), N_target = 10 and 30, and a grid of learning rates,
+# 5 test rounds, per-window errors and paired intervals), N_target = 10 and 30, and a grid of learning rates,
 # ranks and selections as extra methods. Each other factor is one command line on this file, from
 # experiments/ablation.sh (resumable; one output folder per factor), e.g.
 #
@@ -64,7 +64,7 @@ adapt:
     mosa_raw: {method: mosa, learning_rate: 3.0e-3, r: 1}
 evaluation:
   num_samples: 20
-  num_rounds: 10
+  num_rounds: 5
   val_rounds: 1
   # Model selection and early stopping on validation top-20 FDE, not ADE (the authors'): the FDE needs the
   # sampled goals only, and the trajectory decoder is ~90 % of a forecast (bench/bench_protocol.py); with ADE

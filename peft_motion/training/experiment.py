@@ -168,16 +168,17 @@ def evaluate(trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "te
 
 
 def evaluate_windows(
-    trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "test"
+    trainer: MotionTrainer, dataset, num_rounds: int, prefix: str = "test", goals_only: bool = False
 ) -> tuple[dict[str, float], dict[str, list]]:
     """:func:`evaluate`'s metrics and every window's errors: ``{"ids": [sample_id, ...], "min_ade_K": [[round
     errors], ...], "min_fde_K": ...}`` (original units, 3 decimals; one row per window, one column per round; the
-    joint variants are left out). The sampling draws depend on the trainer's seed, the round and the batch's
-    first window only, so every model evaluated with one seed on one dataset gets the same random numbers."""
+    joint variants are left out; ``goals_only``: the FDE of the sampled goals alone, no trajectory decoding). The
+    sampling draws depend on the trainer's seed, the round and the batch's first window only, so every model
+    evaluated with one seed on one dataset gets the same random numbers."""
     from transformers import EvalPrediction
 
     trainer.num_rounds = num_rounds
-    output = trainer.predict(dataset, metric_key_prefix=prefix)
+    output = trainer.predict(dataset, metric_key_prefix=prefix, goals_only=goals_only)
     metrics = {
         key.removeprefix(f"{prefix}_"): value
         for key, value in output.metrics.items()
@@ -376,12 +377,14 @@ def generalization_error(
     """The pretrained model, not adapted, on ``split`` (the target test set: the generalization error;
     ``source_test``: the base on its own domain): ``metrics``, ``per_window`` (:func:`evaluate_windows`),
     ``total`` (its parameter count) and, on the target test set, ``validation``: the target validation windows'
-    errors over the test's ``num_rounds`` rounds, from which the validation's own sampling noise is measured."""
+    errors over the test's ``num_rounds`` rounds (goals only when the validation is, ``evaluation.val_metric:
+    fde``), from which the validation's own sampling noise is measured."""
     model = load_model(config, pretrained or pretrained_checkpoint(config))
     trainer = evaluation_trainer(model, config, data.collator, work_dir, seed=seed)
     rounds = config.evaluation.num_rounds
     metrics, per_window = evaluate_windows(trainer, getattr(data, split), rounds)
     result = {"metrics": metrics, "per_window": per_window, "total": sum(p.numel() for p in model.parameters())}
     if split == "target_test" and data.target_val is not None and len(data.target_val):
-        result["validation"] = evaluate_windows(trainer, data.target_val, rounds, prefix="val")[1]
+        goals_only = config.evaluation.val_metric == "fde"
+        result["validation"] = evaluate_windows(trainer, data.target_val, rounds, "val", goals_only=goals_only)[1]
     return result

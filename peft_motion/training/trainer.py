@@ -319,9 +319,15 @@ class MotionTrainer(Trainer):
         finally:
             self._goals_only = False
 
-    def predict(self, *args, **kwargs):
-        with memory.keep_freed_memory(self.keep_freed_memory):
-            return super().predict(*args, **kwargs)
+    def predict(self, *args, goals_only: bool = False, **kwargs):
+        """The Trainer's ``predict``; with ``goals_only`` the forecasts are the sampled goals alone (no trajectory
+        decoding): predictions ``(goals,)`` and the metrics ``min_fde_K`` only."""
+        self._goals_only = goals_only
+        try:
+            with memory.keep_freed_memory(self.keep_freed_memory):
+                return super().predict(*args, **kwargs)
+        finally:
+            self._goals_only = False
 
     def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
         """Loss only, or the sampled forecasts and their ground truth.

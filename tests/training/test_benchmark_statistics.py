@@ -1,0 +1,95 @@
+"""A benchmark over several target splits: disjoint splits, per-window errors, learning curves from epoch 0."""
+
+import json
+
+import numpy as np
+import pytest
+
+from peft_motion.cli import main
+from peft_motion.training.config import ConfigError, load_experiment_config, parse_setting
+from peft_motion.training.protocol import SplitData, plan_runs
+from peft_motion.training.results import ResultsLog
+
+
+@pytest.fixture
+def two_split_experiment(tiny_experiment):
+    path = tiny_experiment.with_name("two_splits.yaml")
+    path.write_text(
+        tiny_experiment.read_text().replace("  target_test: 8\n", "  target_test: 8\n  split_seeds: [1, 2]\n")
+    )
+    return path
+
+
+def test_splits_are_disjoint_within_and_differ_between(two_split_experiment):
+    config = load_experiment_config(two_split_experiment)
+    splits = SplitData(config)
+    first, second = splits(1), splits(2)
+    for data in (first, second):
+        parts = [data.target_val.indices, data.target_test.indices, data.target_pool]
+        assert sum(map(len, parts)) == len(np.unique(np.concatenate(parts)))
+    assert set(first.target_test.indices) != set(second.target_test.indices)
+    assert np.array_equal(first.source_train.indices, second.source_train.indices)  # one base, one source split
+    assert np.array_equal(first.source_test.indices, second.source_test.indices)
+    runs = plan_runs(config, own_domain=True)
+    assert [r.id for r in runs[:3]] == [
+        "split1/base_own_domain/n0/seed1",
+        "split1/generalization/n0/seed1",
+        "split2/generalization/n0/seed1",
+    ]
+
+
+def test_benchmark_stores_per_window_errors_and_learning_curves_from_epoch_0(two_split_experiment, capsys):
+    argv = ["benchmark", str(two_split_experiment), "--methods", "mosa", "--set", "evaluation.num_rounds=2"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    config = load_experiment_config(two_split_experiment)
+    records = ResultsLog(config.output_dir / "results.jsonl").load()
+    assert sorted(records) == [
+        "split1/base_own_domain/n0/seed1",
+        "split1/generalization/n0/seed1",
+        "split1/mosa/n4/seed1",
+        "split2/generalization/n0/seed1",
+        "split2/mosa/n4/seed1",
+    ]
+    splits = SplitData(config)
+    for split in (1, 2):
+        record = records[f"split{split}/mosa/n4/seed{1}"]
+        assert record["split"] == split
+        assert record["per_window"]["ids"] == splits(split).target_test.indices.tolist()
+        fde = np.asarray(record["per_window"]["min_fde_5"])
+        assert fde.shape == (8, 2)
+        assert fde.mean() == pytest.approx(record["metrics"]["min_fde_5"], abs=1e-3)  # stored to 3 decimals
+        assert "validation" in records[f"split{split}/generalization/n0/seed1"]
+        curve = json.loads(
+            (config.output_dir / "runs" / f"split{split}/mosa/n4/seed1/learning_curve.json").read_text()
+        )
+        assert curve[0]["step"] == 0 and curve[0]["epoch"] == 0 and "loss" not in curve[0]
+        assert "eval_min_ade_5" in curve[0] and all("loss" in point for point in curve[1:])
+        assert record["selected_epoch"] in [point["epoch"] for point in curve[1:]]  # the base is never selected
+    assert (config.output_dir / "plots" / "curve_mosa_n4.png").stat().st_size > 0
+    assert "mean ± std over 2 splits × 1 seeds" in printed and "paired differences" in printed
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [("[]", "non-empty list"), ("[1, 1]", "distinct seeds"), ("[1, x]", "expected an integer")],
+)
+def test_bad_split_seeds_are_refused_at_load(tiny_experiment, value, message):
+    with pytest.raises(ConfigError, match=f"data.split_seeds.*{message}"):
+        load_experiment_config(tiny_experiment, overrides=parse_setting(f"data.split_seeds={value}"))
+
+
+def test_settings_from_the_command_line_merge_at_any_depth(tiny_experiment):
+    overrides = parse_setting("adapt.methods.mosa.learning_rate=1e-2", parse_setting("precision=fp32"))
+    config = load_experiment_config(tiny_experiment, overrides=overrides)
+    assert config.method("mosa").learning_rate == 1e-2 and config.method("mosa").options == {"r": 2}
+    assert config.precision == "fp32" and config.method("full").learning_rate == 5e-5
+    with pytest.raises(ConfigError, match="expected FIELD=VALUE"):
+        parse_setting("precision")
+    with pytest.raises(ConfigError, match="expected FIELD=VALUE"):
+        parse_setting("data..root=x")
+
+
+def test_adapting_with_augmentation_trains_on_eight_copies(tiny_setup):
+    _, data = tiny_setup
+    assert len(data.target_subset(4, 1, augment=True)) == 8 * len(data.target_subset(4, 1))
