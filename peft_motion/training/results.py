@@ -1,11 +1,16 @@
 """The benchmark's results: one JSON line per finished run (append-only, resumable) and the paper-style tables.
 
-A run is identified by ``(method, n_target, seed)``; the generalization error (the pretrained model on the
-target test set, no adaptation) is stored under ``GENERALIZATION`` and the base's error on its own domain (the
-source test set) under ``OWN_DOMAIN``, both with ``n_target = 0``. Tables give the mean ± std over seeds per
-method and N_target, reference rows first (constant velocity and any other fixed baseline, the base on its own
-domain, the generalization error) and the trainable-parameter count per method, as markdown and as CSV (long
-format).
+A run is identified by ``(method, n_target, seed)`` (under ``split<K>/`` when the benchmark repeats its target
+split, ``data.split_seeds``); the generalization error (the pretrained model on the target test set, no
+adaptation) is stored under ``GENERALIZATION`` and the base's error on its own domain (the source test set) under
+``OWN_DOMAIN``, both with ``n_target = 0``. Each row carries the run's test errors per window and sampling round
+(``per_window``). Tables give the mean ± std over splits × seeds per method and N_target, reference rows first
+(constant velocity and any other fixed baseline, the base on its own domain, the generalization error) and the
+trainable-parameter count per method; then every adapted cell's paired difference against the generalization error
+and against full fine-tuning with its bootstrap interval, the sampling noise of test and validation, and the
+smallest difference the benchmark resolves (``peft_motion.training.statistics``); as markdown and as CSV (long
+format, one row per cell). Rows without per-window errors (written before they were stored) still tabulate, without
+intervals, and the table says so.
 """
 
 import csv
