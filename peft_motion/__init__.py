@@ -23,3 +23,4 @@ from .models import (  # registers Y-Net, Y-Net-Mod and the ViT planner with the
 )
 from .training import ExperimentConfig, MotionTrainer, load_experiment_config, motion_training_arguments, run_benchmark
 from .tuners import MoSAConfig, MoSAModel, ParallelConfig, ParallelModel  # registers the PEFT methods
+from .tuners.mosa.selection import GroupSelection, select_groups

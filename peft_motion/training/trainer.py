@@ -299,10 +299,7 @@ class MotionTrainer(Trainer):
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
         with autocast(self.precision, self.args.device.type):
-            if _is_planner_batch(inputs):
-                outputs = model(**{key: inputs[key] for key in _PLANNER_INPUTS})
-            else:
-                outputs = model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
+            outputs = model_outputs(model, inputs)
         return (outputs.loss, outputs) if return_outputs else outputs.loss
 
     def train(self, *args, **kwargs):
@@ -459,3 +456,11 @@ class MotionTrainer(Trainer):
 
 def _is_planner_batch(inputs) -> bool:
     return "image" in inputs
+
+
+def model_outputs(model, inputs: dict):
+    """The model's training forward on a collated batch (its ``loss`` set): the planner's inputs for a Level 5
+    batch, ``scene``/``observed_maps``/``future`` for a Y-Net batch."""
+    if _is_planner_batch(inputs):
+        return model(**{key: inputs[key] for key in _PLANNER_INPUTS})
+    return model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])

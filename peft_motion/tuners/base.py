@@ -113,6 +113,12 @@ class GroupTargetingConfig(PeftConfig):
         self.peft_type = PeftType[self.method_type]
         if isinstance(self.groups, str):
             self.groups = [self.groups]
+        if self.groups is not None and "auto" in self.groups:
+            raise ValueError(
+                "groups='auto' needs the target windows, which a PEFT config cannot hold: run "
+                "`selection = peft_motion.select_groups(model, train_windows, collator, ...)` and pass "
+                "`groups=selection.groups` (or use `selection.config()`)."
+            )
         if self.groups is not None:
             if not self.groups or not all(isinstance(g, str) for g in self.groups):
                 raise ValueError(f"`groups` must be a non-empty list of group names, got {self.groups!r}.")

@@ -41,6 +41,14 @@ GROUP_PATTERNS: dict[str, dict[str, str]] = {
 DEFAULT_GROUPS: dict[str, list[str]] = {"ynet": ["encoder"], "ynet_mod": ["encoder"], "vit": ["attention_qv"]}
 
 
+#: the disjoint groups that partition each family's adaptable modules: what automatic selection chooses among
+SELECTABLE_GROUPS: dict[str, list[str]] = {
+    "ynet": ["stage{N}"],
+    "ynet_mod": ["scene", "agent", "fusion"],
+    "vit": ["blocks.{N}"],
+}
+
+
 def model_family(model: nn.Module, model_config: dict | None = None) -> tuple[str | None, str]:
     """Return ``(family, prefix)``: the preset family of ``model`` and the dotted path its presets live under."""
     if model_config is None:
@@ -83,11 +91,15 @@ def _group_regex(family: str, prefix: str, group: str) -> str | None:
     return None
 
 
-def valid_groups(model: nn.Module, family: str, prefix: str, layer_types: tuple[type, ...]) -> list[str]:
-    """The group names of ``family``, parametric ones expanded to the indices that exist in ``model``."""
+def valid_groups(
+    model: nn.Module, family: str, prefix: str, layer_types: tuple[type, ...], keys: Sequence[str] | None = None
+) -> list[str]:
+    """The group names of ``family`` (or only its ``keys``), parametric ones expanded to the indices that exist in
+    ``model``."""
     names = [name for name, _ in iter_adaptable_layers(model, layer_types)]
     groups = []
-    for key, pattern in GROUP_PATTERNS[family].items():
+    for key in GROUP_PATTERNS[family] if keys is None else keys:
+        pattern = GROUP_PATTERNS[family][key]
         if "{N}" not in key:
             groups.append(key)
             continue
@@ -155,3 +167,19 @@ def resolve_group_modules(model: nn.Module, groups: Sequence[str]) -> list[str]:
             raise ValueError(f"Group {group!r} covers no module of this {family!r} model.")
         selected.extend(name for name in matched if name not in selected)
     return selected
+
+
+def selectable_groups(model: nn.Module, layer_types: tuple[type, ...]) -> list[str]:
+    """The :data:`SELECTABLE_GROUPS` of ``model``'s family, parametric ones expanded to the indices it has.
+
+    Raises ``ValueError`` naming the families that declare groups when ``model`` belongs to none of them.
+    """
+    family, prefix = model_family(model)
+    if family is None:
+        declared = "; ".join(f"{name}: {', '.join(keys)}" for name, keys in SELECTABLE_GROUPS.items())
+        raise ValueError(
+            f"This {type(model).__name__} declares no module groups to select from (groups are declared per model "
+            f"family in peft_motion.tuners.mosa.presets: {declared}); choose `target_modules` by hand or add its "
+            "family to GROUP_PATTERNS and SELECTABLE_GROUPS."
+        )
+    return valid_groups(model, family, prefix, layer_types, SELECTABLE_GROUPS[family])
