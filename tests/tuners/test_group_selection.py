@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from peft import PeftModel, get_peft_model
 from torch import nn
 from torch.utils.data import default_collate
-from tuner_cases import TINY_YNET, TinyConv, tiny_ynet_mod
+from tuner_cases import TINY_YNET, TinyConv, tiny_vit, tiny_ynet, tiny_ynet_mod
 
 from peft_motion import MoSAConfig, YNetModConfig, select_groups
 from peft_motion.tuners.mosa import selection as selection_module
@@ -146,6 +146,36 @@ def test_selection_on_y_net_mod_is_deterministic_for_a_seed():
     assert first.scores != other.scores  # the seed draws the adapters and the batch order
     assert first.steps == 2 and first.batches > 2 and first.seconds > 0
     assert first.to_dict()["groups"] == first.groups
+
+
+def image_windows(count: int):
+    generator = torch.Generator().manual_seed(0)
+    return [{"x": torch.randn(3, 32, 32, generator=generator), "y": torch.randn(6, generator=generator)}] * count
+
+
+def image_loss(model, batch):
+    return F.mse_loss(model(batch["x"]), batch["y"])
+
+
+@pytest.mark.parametrize(
+    ("build", "windows", "loss_fn", "expected"),
+    [
+        (
+            tiny_ynet,
+            lambda model: ynet_windows(model, 2, seed=1),
+            selection_module.default_loss,
+            [f"stage{i}" for i in range(5)],
+        ),
+        (tiny_vit, lambda model: image_windows(2), image_loss, ["blocks.0", "blocks.1"]),
+    ],
+    ids=["ynet", "vit"],
+)
+def test_the_groups_each_family_declares_are_scored(build, windows, loss_fn, expected):
+    torch.manual_seed(0)
+    model = build().eval()
+    result = select_groups(model, windows(model), default_collate, batch_size=2, loss_fn=loss_fn, keep_fraction=0.0)
+    assert result.candidates == expected == list(result.scores)
+    assert all(score > 0 for score in result.scores.values()) and result.groups == expected
 
 
 def test_a_selected_config_saves_and_reloads_as_a_normal_mosa_adapter(tmp_path):
