@@ -2,6 +2,7 @@
 enumerates each subset once, and its answer is a normal MoSA adapter; bad input names what is available."""
 
 import itertools
+import json
 from types import SimpleNamespace
 
 import pytest
@@ -145,7 +146,7 @@ def test_selection_on_y_net_mod_is_deterministic_for_a_seed():
     assert first.scores == again.scores and first.groups == again.groups and first.base_loss == again.base_loss
     assert first.scores != other.scores  # the seed draws the adapters and the batch order
     assert first.steps == 2 and first.batches > 2 and first.seconds > 0
-    assert first.to_dict()["groups"] == first.groups
+    assert json.loads(json.dumps(first.to_dict()))["groups"] == first.groups  # a run can log the report
 
 
 def image_windows(count: int):

@@ -35,7 +35,9 @@ class MoSAConfig(GroupTargetingConfig):
             Y-Net-Mod ``"scene"``, ``"agent"``, ``"fusion"``, ``"encoder"`` (any combination, e.g.
             ``["scene", "fusion"]``); timm ``VisionTransformer`` ``"attention_qv"``, ``"mlp"``, ``"blocks.N"``. The
             covered layers are added to `target_modules`. With neither `groups` nor `target_modules`, the default
-            is ``["encoder"]`` for Y-Net models and ``["attention_qv"]`` for a ViT.
+            is ``["encoder"]`` for Y-Net models and ``["attention_qv"]`` for a ViT. To choose them from the target
+            windows, run :func:`peft_motion.select_groups` and pass its ``groups`` (``"auto"`` is refused: a config
+            holds no data to select with).
         target_modules (`Union[list[str], str]`, *optional*):
             Module names to adapt: a list (exact names or name suffixes) or a regex matched against the full name.
         exclude_modules (`Union[list[str], str]`, *optional*):
