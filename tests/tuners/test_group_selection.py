@@ -13,7 +13,7 @@ from torch import nn
 from torch.utils.data import default_collate
 from tuner_cases import TINY_YNET, TinyConv, tiny_vit, tiny_ynet, tiny_ynet_mod
 
-from peft_motion import MoSAConfig, YNetModConfig, select_groups
+from peft_motion import MoSAConfig, ViTPlanner, ViTPlannerConfig, YNetModConfig, select_groups
 from peft_motion.tuners.mosa import selection as selection_module
 
 
@@ -177,6 +177,32 @@ def test_the_groups_each_family_declares_are_scored(build, windows, loss_fn, exp
     result = select_groups(model, windows(model), default_collate, batch_size=2, loss_fn=loss_fn, keep_fraction=0.0)
     assert result.candidates == expected == list(result.scores)
     assert all(score > 0 for score in result.scores.values()) and result.groups == expected
+
+
+def planner_windows(count: int):
+    generator = torch.Generator().manual_seed(0)
+    return [
+        {
+            "image": torch.rand(5, 32, 32, generator=generator),
+            "target_positions": torch.randn(12, 2, generator=generator),
+            "target_yaws": torch.randn(12, 1, generator=generator),
+            "target_availabilities": torch.ones(12),
+        }
+        for _ in range(count)
+    ]
+
+
+def test_the_l5_planner_s_twelve_blocks_are_scored_with_its_own_loss_and_too_many_for_exhaustive_search():
+    torch.manual_seed(0)
+    planner = ViTPlanner(ViTPlannerConfig(image_size=32)).eval()
+    result = select_groups(planner, planner_windows(2), default_collate, batch_size=2, max_groups=3)
+    assert result.candidates == [f"blocks.{i}" for i in range(12)]
+    assert all(score > 0 for score in result.scores.values())
+    assert len(result.groups) == 3 and set(result.groups) <= set(result.candidates)
+    best = sorted(result.scores, key=result.scores.get)[-3:]
+    assert set(result.groups) == set(best)
+    with pytest.raises(ValueError, match=r"would train 4095 subsets .*or another selector"):
+        select_groups(planner, planner_windows(2), default_collate, selector="exhaustive", batch_size=2)
 
 
 def test_a_selected_config_saves_and_reloads_as_a_normal_mosa_adapter(tmp_path):
