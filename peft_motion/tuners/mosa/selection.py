@@ -108,9 +108,10 @@ class _Probe:
         for group, names in layers.items():
             for name in names:
                 if name in owner:
+                    disjoint = ", ".join(selectable_groups(base, layer_types))
                     raise ValueError(
                         f"Candidate groups must not overlap: {owner[name]!r} and {group!r} both cover {name!r}; "
-                        f"pick disjoint groups (the model's selectable groups: {', '.join(selectable_groups(base, layer_types))})."
+                        f"pick disjoint groups (the model's selectable groups: {disjoint})."
                     )
                 owner[name] = group
         self.device = next(model.parameters()).device
@@ -150,6 +151,8 @@ class _Probe:
             for param in params:
                 param.requires_grad_(group in trainable)
                 param.grad = None
+        for param in self.shared:
+            param.requires_grad_(True)
         return [p for group in trainable for p in self.adapters[group]] + self.shared
 
     def loss(self, batches: list[tuple[int, dict]] | None = None) -> float:
@@ -181,23 +184,23 @@ class _Probe:
         self.batches += steps
 
 
-def _sensitivity(probe: _Probe, candidates: list[str]) -> dict[str, float]:
+def _sensitivity(probe: _Probe) -> dict[str, float]:
+    """Per group, the squared gradient of the mean training loss w.r.t. its B factors, per parameter (B = 0)."""
     probe.reset(())
-    bs = {group: probe.b_factors[group] for group in candidates}
-    for params in bs.values():
-        for param in params:
-            param.requires_grad_(True)
     for param in probe.shared:
         param.requires_grad_(False)
+    for factors in probe.b_factors.values():
+        for param in factors:
+            param.requires_grad_(True)
     probe.model.eval()
     total = sum(size for size, _ in probe.train_batches)
     for size, batch in probe.train_batches:
         (probe.loss_fn(probe.model, batch) * (size / total)).backward()
     probe.batches += len(probe.train_batches)
-    scores = {}
-    for group, params in bs.items():
-        squares = sum(float(p.grad.pow(2).sum()) for p in params if p.grad is not None)
-        scores[group] = squares / sum(p.numel() for p in params)
+    scores = {
+        group: sum(float(p.grad.pow(2).sum()) for p in factors if p.grad is not None) / sum(p.numel() for p in factors)
+        for group, factors in probe.b_factors.items()
+    }
     probe.reset(())
     return scores
 
@@ -333,7 +336,7 @@ def select_groups(
     base_loss = None
     subset_losses: dict[tuple[str, ...], float] = {}
     if selector == "sensitivity":
-        scores = _sensitivity(probe, candidates)
+        scores = _sensitivity(probe)
         groups = _keep(scores, parameters, keep_fraction, max_groups, max_parameters)
     elif selector == "probe_prune":
         scores, base_loss = _probe_prune(probe, candidates, steps, lr)
