@@ -14,6 +14,7 @@ zeros and a warning says so (l5kit's own rasterizer paints an empty map white, i
 
 from __future__ import annotations
 
+import json
 import os
 import warnings
 from collections.abc import Callable, Sequence
@@ -25,6 +26,8 @@ import numpy as np
 import torch
 import zarr
 from torch.utils.data import Dataset
+
+from peft_motion.errors import DataError, DataFileNotFoundError
 
 
 __all__ = [
@@ -99,7 +102,7 @@ class CheckedArray:
         try:
             return method(*args, **kwargs)
         except (RuntimeError, ValueError, OSError, EOFError) as error:
-            raise ValueError(
+            raise DataError(
                 f"{self.folder}: cannot read the chunk(s) of selection {args[0] if args else ''!r}: {error}. A chunk "
                 "file under this folder is corrupt or truncated; re-copy the dataset."
             ) from error
@@ -137,44 +140,135 @@ class L5Zarr:
 
 
 def open_zarr(path: str | os.PathLike) -> L5Zarr:
-    """Open an l5kit zarr (format 2) read-only, checking that the four arrays and their fields are there."""
+    """Open an l5kit zarr (format 2) read-only, checking its metadata against the data before trusting it.
+
+    Checked: every metadata file parses (a truncated ``.zarray`` names its file), the four arrays and their fields
+    are there, each array's chunk files match its shape, each ``*_index_interval`` lies inside the next array, in
+    order, and ends where that array ends (a shape claiming more rows than were written would read zeros), and the
+    timestamps rise within each scene. Reads the frames' intervals and timestamps once.
+    """
     path = Path(path)
     if not path.is_dir():
-        raise FileNotFoundError(f"{path}: Level 5 zarr folder not found (expected e.g. scenes/sample.zarr)")
+        raise DataFileNotFoundError(f"{path}: Level 5 zarr folder not found (expected e.g. scenes/sample.zarr)")
+    _parse_metadata(path)
     try:
         group = zarr.open_group(str(path), mode="r")
     except (zarr.errors.GroupNotFoundError, ValueError) as err:
-        raise ValueError(f"{path}: not a zarr v2 group (missing .zgroup): {err}") from err
+        raise DataError(f"{path}: not a zarr v2 group (missing .zgroup): {err}") from err
     version = group.attrs.get("format_version", FORMAT_VERSION)
     if version != FORMAT_VERSION:
-        raise ValueError(f"{path}: zarr format_version {version}, expected {FORMAT_VERSION} (l5kit ChunkedDataset)")
+        raise DataError(f"{path}: zarr format_version {version}, expected {FORMAT_VERSION} (l5kit ChunkedDataset)")
     present = set(group.array_keys())
     missing = [name for name in _ARRAY_DTYPES if name not in present]
     if missing:
-        raise ValueError(
+        raise DataError(
             f"{path}: missing zarr array(s) {missing}; an l5kit dataset has {list(_ARRAY_DTYPES)} (found {sorted(present)})"
         )
     for name, dtype in _ARRAY_DTYPES.items():
         fields = group[name].dtype.names or ()
         absent = [field for field in dtype.names if field not in fields]
         if absent:
-            raise ValueError(f"{path}/{name}: missing field(s) {absent}; expected dtype {dtype.descr}")
+            raise DataError(f"{path}/{name}: missing field(s) {absent}; expected dtype {dtype.descr}")
         _check_chunks(path, name, group[name])
     arrays = {name: CheckedArray(group[name], path / name) for name in _ARRAY_DTYPES}
-    return L5Zarr(path, arrays["scenes"][:], arrays["frames"], arrays["agents"], arrays["traffic_light_faces"])
+    data = L5Zarr(path, arrays["scenes"][:], arrays["frames"], arrays["agents"], arrays["traffic_light_faces"])
+    _check_indices(data)
+    return data
+
+
+def _parse_metadata(path: Path) -> None:
+    """Parse the group's and the arrays' metadata files first, so that a truncated or hand-edited one is an error
+    naming that file (zarr itself raises a bare ``JSONDecodeError``)."""
+    files = [path / ".zgroup", path / ".zattrs"]
+    files += [path / name / key for name in _ARRAY_DTYPES for key in (".zarray", ".zattrs")]
+    for file in files:
+        if not file.is_file():
+            continue
+        try:
+            meta = json.loads(file.read_text())
+        except (UnicodeDecodeError, ValueError) as error:
+            raise DataError(
+                f"{file}: not valid zarr metadata JSON ({error}); the file is truncated or edited, re-copy the dataset"
+            ) from None
+        if file.name != ".zarray":
+            continue
+        for key, low in (("shape", 0), ("chunks", 1)):
+            value = meta.get(key) if isinstance(meta, dict) else None
+            if not (isinstance(value, list) and len(value) == 1 and type(value[0]) is int and value[0] >= low):
+                raise DataError(f"{file}: '{key}' must be a one-element list of an integer >= {low}, got {value!r}")
 
 
 def _check_chunks(path: Path, name: str, array) -> None:
-    """A missing chunk file reads as zeros (zarr's fill value): refuse it instead, naming the chunks."""
-    if array.nchunks_initialized == array.nchunks:
+    """A missing chunk file reads as zeros (zarr's fill value): refuse it instead, naming the chunks. A chunk file
+    past the shape's last chunk means the shape was cut short: refuse that too."""
+    if not hasattr(array.store, "listdir"):
         return
-    keys = set(array.store.listdir(array.path)) if hasattr(array.store, "listdir") else set()
+    keys = set(array.store.listdir(array.path))
     expected = [".".join(map(str, index)) for index in np.ndindex(*array.cdata_shape)]
     missing = [key for key in expected if key not in keys]
-    raise ValueError(
-        f"{path}/{name}: {array.nchunks - array.nchunks_initialized} of {array.nchunks} chunk files are missing "
-        f"(e.g. {path / name / missing[0] if missing else '?'}); they would read as zeros. Re-copy the dataset."
-    )
+    if missing:
+        raise DataError(
+            f"{path}/{name}: {len(missing)} of {len(expected)} chunk files are missing (e.g. "
+            f"{path / name / missing[0]}); they would read as zeros. Re-copy the dataset."
+        )
+    extra = sorted(key for key in keys if key.isdigit() and key not in expected)
+    if extra:
+        raise DataError(
+            f"{path / name / '.zarray'}: shape {list(array.shape)} with chunks {list(array.chunks)} has "
+            f"{len(expected)} chunk(s), but chunk file(s) {extra[:5]} lie past it; the shape was edited. "
+            "Re-copy the dataset."
+        )
+
+
+def _check_indices(data: L5Zarr) -> None:
+    """Scenes -> frames -> agents (and faces) intervals in range, in order and covering each array to its end; frame
+    timestamps increasing within every scene."""
+    path = data.path
+    names = ["timestamp", "agent_index_interval", "traffic_light_faces_index_interval"]
+    frames = data.frames.get_basic_selection(slice(None), fields=names)
+    scenes = np.asarray(data.scenes["frame_index_interval"], dtype=np.int64).reshape(-1, 2)
+    _check_intervals(path, "scenes", "frame_index_interval", scenes, "frames", len(data.frames))
+    timestamps = np.asarray(frames["timestamp"], dtype=np.int64)
+    rising = np.diff(timestamps) > 0
+    starts = scenes[:, 0]
+    rising[starts[(starts > 0) & (starts <= len(rising))] - 1] = True  # a scene may start before the last one ended
+    if not rising.all():
+        frame = int(np.flatnonzero(~rising)[0]) + 1
+        scene = int(np.searchsorted(scenes[:, 1], frame, side="right"))
+        raise DataError(
+            f"{path / 'frames'}: timestamps must increase within a scene, but frame {frame} (scene {scene}) has "
+            f"{timestamps[frame]} after {timestamps[frame - 1]}; zeros there mean frames/.zarray claims rows that "
+            "were never written. Re-copy the dataset."
+        )
+    _check_intervals(path, "frames", names[1], frames[names[1]], "agents", len(data.agents))
+    _check_intervals(path, "frames", names[2], frames[names[2]], "traffic_light_faces", len(data.traffic_light_faces))
+
+
+def _check_intervals(path: Path, owner: str, field: str, intervals, target: str, length: int) -> None:
+    """``owner``'s ``[start, end)`` rows of ``field`` must index ``target`` in order and end at its last row."""
+    intervals = np.asarray(intervals, dtype=np.int64).reshape(-1, 2)
+    start, end = intervals[:, 0], intervals[:, 1]
+    bad = np.flatnonzero((start < 0) | (end < start) | (end > length))
+    if bad.size:
+        row = int(bad[0])
+        raise DataError(
+            f"{path / owner}: {field} of row {row} is [{start[row]}, {end[row]}), not inside the {length} rows that "
+            f"{path / target / '.zarray'} declares ({bad.size} row(s) out of range). Re-copy the dataset."
+        )
+    behind = np.flatnonzero(start[1:] < end[:-1])
+    if behind.size:
+        row = int(behind[0]) + 1
+        raise DataError(
+            f"{path / owner}: {field} of row {row} starts at {start[row]}, before row {row - 1} ends at "
+            f"{end[row - 1]}; the intervals must be in order without overlap"
+        )
+    covered = int(end[-1]) if len(end) else 0
+    if covered != length:
+        raise DataError(
+            f"{path / target / '.zarray'}: shape claims {length} rows but the last {owner}.{field} ends at row "
+            f"{covered}; the rows past it would read as zeros (the shape was edited, or {target} was cut short). "
+            "Re-copy the dataset."
+        )
 
 
 def rotation_yaw(rotations: np.ndarray) -> np.ndarray:
@@ -240,7 +334,7 @@ def scene_route_labels(zarr_path: str | os.PathLike, y_threshold: float = ROUTE_
     intervals = data.frame_intervals()
     if np.any(intervals[:, 1] <= intervals[:, 0]):
         empty = np.flatnonzero(intervals[:, 1] <= intervals[:, 0]).tolist()
-        raise ValueError(f"{data.path}/scenes: scene(s) {empty[:10]} have no frames; cannot label their route")
+        raise DataError(f"{data.path}/scenes: scene(s) {empty[:10]} have no frames; cannot label their route")
     ego_y = data.ego_translations()[:, 1]
     min_y = np.minimum.reduceat(ego_y, intervals[:, 0])
     return np.where(min_y < y_threshold, "lower", "upper")
@@ -286,14 +380,14 @@ class L5RasterDataset(Dataset):
         semantic_renderer: SemanticRenderer | None = None,
     ) -> None:
         if history_num_frames < 0 or future_num_frames < 1 or step < 1:
-            raise ValueError(
+            raise DataError(
                 f"history_num_frames >= 0, future_num_frames >= 1 and step >= 1 expected, got "
                 f"{history_num_frames}, {future_num_frames}, {step}"
             )
         if route not in (None, "upper", "lower"):
-            raise ValueError(f"route must be None, 'upper' or 'lower', got {route!r}")
+            raise DataError(f"route must be None, 'upper' or 'lower', got {route!r}")
         if not 0.0 < ratio <= 1.0:
-            raise ValueError(f"ratio must be in (0, 1], got {ratio}")
+            raise DataError(f"ratio must be in (0, 1], got {ratio}")
         self.data = open_zarr(zarr_path)
         self.history_num_frames = history_num_frames
         self.future_num_frames = future_num_frames
@@ -370,7 +464,7 @@ class L5RasterDataset(Dataset):
             semantic = np.asarray(self.semantic_renderer(to_raster, (self.raster_size[1], self.raster_size[0])))
             expected = (3, self.raster_size[1], self.raster_size[0])
             if semantic.shape != expected:
-                raise ValueError(f"semantic_renderer returned shape {semantic.shape}, expected {expected}")
+                raise DataError(f"semantic_renderer returned shape {semantic.shape}, expected {expected}")
             image[2 * num_boxes :] = semantic
 
         future = slice(current + 1, None)
