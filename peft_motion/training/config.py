@@ -9,8 +9,11 @@ holds one, so one variable serves every dataset).
 
 import dataclasses
 import json
+import math
 import os
 import re
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -266,7 +269,7 @@ def _methods(values: Any, path: Path, model_type: str, pretrain_only: bool = Fal
             raise _fail(path, where, f"unknown method {method!r}; valid: {list(ADAPTATION_METHODS)}")
         if "learning_rate" not in options:
             raise _fail(path, where, "missing learning_rate (the paper sets one per method)")
-        learning_rate = float(options.pop("learning_rate"))
+        learning_rate = _number(path, f"{where}.learning_rate", options.pop("learning_rate"), strict_low=0)
         selection_window = options.pop("selection_window", None)
         if selection_window is not None and (not isinstance(selection_window, int) or selection_window < 1):
             raise _fail(path, f"{where}.selection_window", f"expected an integer >= 1, got {selection_window!r}")
@@ -302,6 +305,8 @@ def _number(path: Path, field_name: str, value, *, integer: bool = False, low=No
             value = float(value)
         except (TypeError, ValueError):
             raise _fail(path, field_name, f"expected a number, got {value!r}") from None
+        if not math.isfinite(value):
+            raise _fail(path, field_name, f"expected a finite number, got {value!r}")
     if low is not None and value < low:
         raise _fail(path, field_name, f"expected a value >= {low}, got {value!r}")
     if strict_low is not None and value <= strict_low:
@@ -326,14 +331,8 @@ def _check_train(config: TrainConfig, path: Path, prefix: str) -> None:
         raise _fail(path, f"{prefix}.lr_schedule", f"expected one of {list(LR_SCHEDULES)}, got {config.lr_schedule!r}")
     if config.batching not in BATCHINGS:
         raise _fail(path, f"{prefix}.batching", f"expected one of {list(BATCHINGS)}, got {config.batching!r}")
-    if config.max_grad_norm is not None and not (
-        isinstance(config.max_grad_norm, (int, float)) and config.max_grad_norm > 0
-    ):
-        raise _fail(
-            path,
-            f"{prefix}.max_grad_norm",
-            f"expected null (no clipping) or a number > 0, got {config.max_grad_norm!r}",
-        )
+    if config.max_grad_norm is not None:
+        config.max_grad_norm = _number(path, f"{prefix}.max_grad_norm", config.max_grad_norm, strict_low=0)
     for name in ("eval_steps", "dataloader_workers"):
         value, low = getattr(config, name), 1 if name == "eval_steps" else 0
         if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < low):
@@ -353,6 +352,7 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
         raise ConfigError(f"{path}: not valid YAML: {error}") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(raw).__name__}")
+    _reject_non_finite(path, raw)
     for section, values in (overrides or {}).items():
         raw[section] = {**(raw.get(section) or {}), **values} if isinstance(values, dict) else values
     known = {
@@ -437,6 +437,63 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     return config
 
 
+def _reject_non_finite(path: Path, value, field_name: str = "") -> None:
+    """No ``.nan`` / ``.inf`` anywhere in the file (selections, raster options, overrides, method options included)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise _fail(path, field_name, f"expected a finite number, got {value!r}")
+    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    for key, item in items:
+        _reject_non_finite(
+            path, item, f"{field_name}[{key}]" if isinstance(key, int) else f"{field_name}.{key}".lstrip(".")
+        )
+
+
+def _type_hints(cls) -> dict:
+    """The field types of a config class (``torch`` resolvable, as the Hugging Face configs name ``torch.dtype``)."""
+    import torch
+
+    return typing.get_type_hints(cls, localns={"torch": torch})
+
+
+def _check_typed(path: Path, field_name: str, value, hint) -> None:
+    """``value`` must fit the type ``hint`` (``int``, ``float``, ``bool``, ``str``, ``X | None``, ``list[X]``,
+    ``tuple[X, ...]``, ``Literal[...]``); other hints are not checked."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return
+        for arg in (a for a in args if a is not type(None)):
+            try:
+                return _check_typed(path, field_name, value, arg)
+            except ConfigError:
+                continue
+        raise _fail(path, field_name, f"expected {_describe(hint)}, got {value!r}")
+    if origin is typing.Literal:
+        if value not in args:
+            raise _fail(path, field_name, f"expected one of {list(args)}, got {value!r}")
+    elif origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise _fail(path, field_name, f"expected a list ({_describe(hint)}), got {value!r}")
+        element = args[0] if args and (origin is list or args[-1] is Ellipsis or len(args) == 1) else None
+        for index, item in enumerate(value):
+            if element is not None:
+                _check_typed(path, f"{field_name}[{index}]", item, element)
+    elif hint is bool and not isinstance(value, bool):
+        raise _fail(path, field_name, f"expected true or false, got {value!r}")
+    elif hint is int and (not isinstance(value, int) or isinstance(value, bool)):
+        raise _fail(path, field_name, f"expected an integer, got {value!r}")
+    elif hint is float and (
+        not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value)
+    ):
+        raise _fail(path, field_name, f"expected a finite number, got {value!r}")
+    elif hint is str and not isinstance(value, str):
+        raise _fail(path, field_name, f"expected a string, got {value!r}")
+
+
+def _describe(hint) -> str:
+    return getattr(hint, "__name__", None) if isinstance(hint, type) else str(hint).replace("typing.", "")
+
+
 def _boolean(path: Path, field_name: str, value) -> bool:
     if not isinstance(value, bool):
         raise _fail(path, field_name, f"expected true or false, got {value!r}")
@@ -459,6 +516,14 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
         raise _fail(path, "data.crop_size", f"expected a multiple of 32 (Y-Net's 5 poolings), got {data.crop_size}")
     data.target_val = _number(path, "data.target_val", data.target_val, low=0)
     data.split_seed = _number(path, "data.split_seed", data.split_seed, integer=True)
+    if data.target_test is not None:
+        data.target_test = _number(path, "data.target_test", data.target_test, low=0)
+    if data.synthetic_seed is not None:
+        data.synthetic_seed = _number(path, "data.synthetic_seed", data.synthetic_seed, integer=True, low=0)
+    for section, name in (("pretrain", "max_train_windows"), ("evaluation", "max_test_windows")):
+        value = getattr(getattr(config, section), name)
+        if value is not None:
+            setattr(getattr(config, section), name, _number(path, f"{section}.{name}", value, integer=True, low=1))
     for name in ("source", "source_test", "target"):
         if not isinstance(getattr(data, name), dict):
             raise _fail(path, f"data.{name}", f"expected a mapping (a selection), got {getattr(data, name)!r}")
@@ -502,6 +567,9 @@ def _check_model_overrides(config: ExperimentConfig) -> None:
             "model.overrides",
             f"unknown {config_cls.__name__} fields {unknown}; valid: {sorted(k for k in known if not k.startswith('_'))}",
         )
+    hints = _type_hints(config_cls)
+    for key, value in model.overrides.items():
+        _check_typed(config.path, f"model.overrides.{key}", value, hints.get(key))
 
 
 def _check_method_options(config: ExperimentConfig) -> None:
@@ -514,6 +582,10 @@ def _check_method_options(config: ExperimentConfig) -> None:
         options = {k: v for k, v in spec.options.items() if k not in ("extra_trainable", "adapter_name")}
         if spec.method in ("mosa", "parallel"):
             config_cls = MoSAConfig if spec.method == "mosa" else ParallelConfig
+            hints = _type_hints(config_cls)
+            for key, value in options.items():
+                if key != "groups":
+                    _check_typed(config.path, f"{where}.{key}", value, hints.get(key))
             try:
                 config_cls(**options)
             except (TypeError, ValueError) as error:

@@ -63,3 +63,74 @@ def test_the_base_config_itself_loads(tmp_path):
     path.write_text(BASE)
     config = load_experiment_config(path)
     assert config.adapt.seeds == (1, 2) and config.pretrain.learning_rate == 1e-3
+
+
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        (
+            "full: {learning_rate: 5.0e-5}",
+            "full: {learning_rate: .nan}",
+            r"'adapt.methods.full.learning_rate'.*finite",
+        ),
+        (
+            "full: {learning_rate: 5.0e-5}",
+            "full: {learning_rate: .inf}",
+            r"'adapt.methods.full.learning_rate'.*finite",
+        ),
+        (
+            "full: {learning_rate: 5.0e-5}",
+            "full: {learning_rate: fast}",
+            r"'adapt.methods.full.learning_rate'.*'fast'",
+        ),
+        ("learning_rate: 1.0e-3", "learning_rate: .nan", r"'pretrain.learning_rate'.*finite"),
+        ("epochs: 3", "epochs: .inf", r"'adapt.epochs'.*finite"),
+        ("n_target: [5]", "n_target: [5]\n  max_grad_norm: .inf", r"'adapt.max_grad_norm'.*finite"),
+        (
+            "preset: sdd_shortterm}",
+            "preset: sdd_shortterm, overrides: {resize_factor: big}}",
+            r"'model.overrides.resize_factor'.*finite number, got 'big'",
+        ),
+        (
+            "preset: sdd_shortterm}",
+            "preset: sdd_shortterm, overrides: {resize_factor: .nan}}",
+            r"'model.overrides.resize_factor'.*finite",
+        ),
+        (
+            "preset: sdd_shortterm}",
+            "preset: sdd_shortterm, overrides: {encoder_channels: [8, 8.5]}}",
+            r"'model.overrides.encoder_channels'.*list\[int\].*got \[8, 8.5\]",
+        ),
+        (
+            "preset: sdd_shortterm}",
+            "preset: sdd_shortterm, overrides: {use_ttst: 'yes'}}",
+            r"'model.overrides.use_ttst'.*true or false",
+        ),
+        (
+            "mosa: {learning_rate: 3.0e-3, r: 3}",
+            "mosa: {learning_rate: 3.0e-3, r: 2.5}",
+            r"'adapt.methods.mosa.r'.*int",
+        ),
+        (
+            "mosa: {learning_rate: 3.0e-3, r: 3}",
+            "mosa: {learning_rate: 3.0e-3, r: 3, mosa_dropout: .nan}",
+            r"'adapt.methods.mosa.mosa_dropout'.*finite",
+        ),
+        (
+            "mosa: {learning_rate: 3.0e-3, r: 3}",
+            "mosa: {learning_rate: 3.0e-3, r: 3, mosa_alpha: high}",
+            r"'adapt.methods.mosa.mosa_alpha'.*'high'",
+        ),
+        ("mode: crop", "mode: crop, source: {min_speed: .inf}", r"'data.source.min_speed'.*finite"),
+        ("mode: crop", "mode: crop, target_test: many", r"'data.target_test'.*number"),
+        ("evaluation: {num_samples: 20}", "evaluation: {num_samples: 20, max_test_windows: 2.5}", r"max_test_windows"),
+    ],
+)
+def test_non_finite_or_mistyped_value_is_rejected_at_load_naming_the_field(tmp_path, old, new, field):
+    """Issue 27, item 4: non-finite and untyped numbers, model overrides and method options included."""
+    assert old in BASE
+    path = tmp_path / "exp.yaml"
+    path.write_text(BASE.replace(old, new))
+    with pytest.raises(ConfigError, match=field) as error:
+        load_experiment_config(path)
+    assert str(path) in str(error.value)
