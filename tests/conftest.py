@@ -67,3 +67,18 @@ def tiny_experiment(tiny_world, tmp_path):
     path = tmp_path / "tiny.yaml"
     path.write_text(TINY_EXPERIMENT.format(out=tmp_path / "out", world=tiny_world))
     return path
+
+
+@pytest.fixture
+def l5_copy(tmp_path):
+    """A writable copy of the shared real Level 5 zarr (skips without it)."""
+    import os
+    import shutil
+    from pathlib import Path
+
+    real = Path(os.environ.get("PEFT_MOTION_DATA_ROOT", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    source = real / "l5" / "single_scene.zarr"
+    if not source.is_dir():
+        pytest.skip(f"no Level 5 zarr at {source} (set PEFT_MOTION_DATA_ROOT)")
+    shutil.copytree(source, tmp_path / "scene.zarr")
+    return tmp_path / "scene.zarr"
