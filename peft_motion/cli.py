@@ -1,15 +1,25 @@
 """The ``peft-motion`` command: thin argparse front end over the library.
 
 Each command group lives in the module that owns its work and adds its sub-commands here through an
-``add_*_commands(subparsers)`` function; this file only assembles them.
+``add_*_commands(subparsers)`` function; this file only assembles them. Errors from what the user gave (the
+package's ``PeftMotionError`` types) and interrupts (Ctrl-C, SIGTERM) print one line,
+``peft-motion <command>: error: …``; ``--debug`` (anywhere on the line) or ``PEFT_MOTION_DEBUG=1`` shows the
+traceback instead.
 """
 
 import argparse
+import os
 import sys
+
+
+DEBUG_ENV = "PEFT_MOTION_DEBUG"
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="peft-motion", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--debug", action="store_true", help=f"show tracebacks instead of one-line errors (or set {DEBUG_ENV}=1)"
+    )
     subparsers = parser.add_subparsers(dest="command", required=True)
     # Data commands (prepare, synth) — owned by peft_motion/data/commands.py.
     from peft_motion.data.commands import add_data_commands
@@ -23,8 +33,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.handler(args) or 0)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get(DEBUG_ENV, "") not in ("", "0")
+    args = build_parser().parse_args([a for a in argv if a != "--debug"])
+    command = " ".join(filter(None, (args.command, getattr(args, "dataset", None))))
+    from peft_motion.errors import PeftMotionError
+
+    try:
+        return int(args.handler(args) or 0)
+    except PeftMotionError as error:
+        if debug:
+            raise
+        _error_line(command, str(error))
+        return 2
+    except KeyboardInterrupt as error:
+        if debug:
+            raise
+        signal_number = int(str(error).rsplit(" ", 1)[-1]) if str(error).startswith("signal ") else 2
+        _error_line(command, f"interrupted ({'SIGTERM' if signal_number == 15 else 'Ctrl-C'}); finished work is kept")
+        return 128 + signal_number
+
+
+def _error_line(command: str, message: str) -> None:
+    """``peft-motion <command>: error: <message>``, the message folded into one line."""
+    print(f"peft-motion {command}: error: {' '.join(message.split())}", file=sys.stderr)
 
 
 if __name__ == "__main__":

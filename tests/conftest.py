@@ -82,3 +82,15 @@ def l5_copy(tmp_path):
         pytest.skip(f"no Level 5 zarr at {source} (set PEFT_MOTION_DATA_ROOT)")
     shutil.copytree(source, tmp_path / "scene.zarr")
     return tmp_path / "scene.zarr"
+
+
+@pytest.fixture
+def world_copy(tiny_world, tiny_experiment, tmp_path):
+    """A writable copy of the tiny synthetic world and an experiment over it: ``(config path, SDD root)``."""
+    import shutil
+
+    world = tmp_path / "world"
+    shutil.copytree(tiny_world, world)
+    config = tmp_path / "copy.yaml"
+    config.write_text(tiny_experiment.read_text().replace(str(tiny_world), str(world)))
+    return config, world / "sdd"

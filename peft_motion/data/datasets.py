@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset, Sampler
 
+from ..errors import DataError
 from ..models.ynet.heatmaps import crop_heatmaps, default_template_size, distance_template
 from .scenes import NUM_TRANSFORMS, SceneMap, crop, rotate_flip
 from .sdd import Windows
@@ -62,13 +63,13 @@ class TrajectoryDataset(Dataset):
             )
         self.obs_len = windows.obs_len if obs_len is None else obs_len
         if not 1 <= self.obs_len < windows.window:
-            raise ValueError(f"obs_len must be in [1, {windows.window - 1}], got {self.obs_len}.")
+            raise DataError(f"obs_len must be in [1, {windows.window - 1}], got {self.obs_len}.")
         missing = sorted(set(windows.scene_id[self.indices].tolist()) - set(scene_maps))
         if missing:
             raise KeyError(f"No scene map for scene(s) {missing}.")
         self.crop_size = crop_size
         if crop_ahead < 0 or (crop_ahead and self.obs_len < 3):
-            raise ValueError(
+            raise DataError(
                 f"crop_ahead must be >= 0 and needs obs_len >= 3, got {crop_ahead} (obs_len {self.obs_len})."
             )
         self.crop_ahead = crop_ahead
@@ -93,7 +94,7 @@ class TrajectoryDataset(Dataset):
     def resize_factor(self) -> float:
         factors = {self.scene_maps[sid].resize_factor for sid in set(self.windows.scene_id[self.indices].tolist())}
         if len(factors) != 1:
-            raise ValueError(f"Scene maps mix resize factors {sorted(factors)}; set the collator's template size.")
+            raise DataError(f"Scene maps mix resize factors {sorted(factors)}; set the collator's template size.")
         return factors.pop()
 
     @property
@@ -169,13 +170,13 @@ class TrajectoryCollator:
 
     def __call__(self, samples: list[dict]) -> dict[str, Tensor]:
         if not samples:
-            raise ValueError("Cannot collate an empty batch.")
+            raise DataError("Cannot collate an empty batch.")
         size = self.template_size or default_template_size(samples[0]["resize_factor"])
         height = max(s["scene"].shape[-2] for s in samples)
         width = max(s["scene"].shape[-1] for s in samples)
         channels = {s["scene"].shape[0] for s in samples}
         if len(channels) != 1:
-            raise ValueError(f"Samples mix scene channel counts {sorted(channels)}.")
+            raise DataError(f"Samples mix scene channel counts {sorted(channels)}.")
         first = samples[0]["scene"]
         if all(s["scene"] is first for s in samples):  # a whole-scene batch: one map, copied once per row
             scene = first.expand(len(samples), *first.shape).contiguous()
@@ -209,7 +210,7 @@ class SceneGroupedBatchSampler(Sampler[list[int]]):
         self, group_ids: Sequence, batch_size: int, shuffle: bool = False, seed: int = 0, drop_last: bool = False
     ):
         if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}.")
+            raise DataError(f"batch_size must be >= 1, got {batch_size}.")
         self.group_ids = np.asarray(group_ids)
         self.batch_size = batch_size
         self.shuffle = shuffle

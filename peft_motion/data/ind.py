@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from ..errors import DataError, DataFileNotFoundError
 from .cache import cached_arrays, resolve_cache_dir
 from .sdd import Windows, average_speed, gather_windows, resolve_obs_len, window_rows
 
@@ -84,7 +85,7 @@ def location_of_recording(recording: int) -> Location:
     for location in LOCATIONS:
         if recording in location.recordings:
             return location
-    raise ValueError(f"inD recording {recording:02d} is not one of the dataset's recordings 00–32")
+    raise DataError(f"inD recording {recording:02d} is not one of the dataset's recordings 00–32")
 
 
 def split_track_id(track_id: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -101,7 +102,7 @@ def find_recordings(root: str | os.PathLike) -> dict[str, Path]:
         files = sorted(folder.glob("*_tracks.csv"))
         if files:
             return {path.name[: -len("_tracks.csv")]: folder for path in files}
-    raise FileNotFoundError(
+    raise DataFileNotFoundError(
         f"No inD recordings under {root}: expected XX_tracks.csv (with XX_tracksMeta.csv, XX_recordingMeta.csv, "
         f"XX_background.png) in {root}, {root}/data or {root}/inD-dataset-v1.0/data (see DATASETS.md)"
     )
@@ -109,7 +110,7 @@ def find_recordings(root: str | os.PathLike) -> dict[str, Path]:
 
 def _require(path: Path) -> Path:
     if not path.is_file():
-        raise FileNotFoundError(
+        raise DataFileNotFoundError(
             f"{path}: missing; an inD recording needs XX_tracks.csv, XX_tracksMeta.csv, "
             "XX_recordingMeta.csv and XX_background.png side by side"
         )
@@ -120,11 +121,11 @@ def _header(path: Path, required: tuple[str, ...]) -> list[str]:
     with open(path, newline="") as handle:
         header = next(csv.reader(handle), None)
     if header is None:
-        raise ValueError(f"{path}: empty file, expected a header line")
+        raise DataError(f"{path}: empty file, expected a header line")
     header = [name.strip() for name in header]
     missing = [name for name in required if name not in header]
     if missing:
-        raise ValueError(f"{path}, line 1: missing column(s) {missing}; header is {header}")
+        raise DataError(f"{path}, line 1: missing column(s) {missing}; header is {header}")
     return header
 
 
@@ -135,13 +136,13 @@ def read_recording_meta(path: str | os.PathLike) -> dict[str, str]:
     with open(path, newline="") as handle:
         rows = list(csv.DictReader(handle))
     if len(rows) != 1:
-        raise ValueError(f"{path}: expected exactly one recording row, got {len(rows)}")
+        raise DataError(f"{path}: expected exactly one recording row, got {len(rows)}")
     row = {key.strip(): value.strip() for key, value in rows[0].items()}
     for name in RECORDING_META_COLUMNS:
         try:
             float(row[name])
         except (TypeError, ValueError):
-            raise ValueError(f"{path}, line 2, column {name}: expected a number, got {row[name]!r}") from None
+            raise DataError(f"{path}, line 2, column {name}: expected a number, got {row[name]!r}") from None
     return row
 
 
@@ -151,19 +152,17 @@ def read_tracks_meta(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     header = _header(path, TRACKS_META_COLUMNS)
     table = np.loadtxt(path, dtype=str, delimiter=",", skiprows=1, ndmin=2, comments=None)
     if table.shape[1] != len(header):
-        raise ValueError(f"{path}: expected {len(header)} columns per row (as the header), got {table.shape[1]}")
+        raise DataError(f"{path}: expected {len(header)} columns per row (as the header), got {table.shape[1]}")
     track_text = np.char.strip(table[:, header.index("trackId")])
     classes = np.char.strip(table[:, header.index("class")])
     unknown = np.flatnonzero(~np.isin(classes, CLASSES))
     if unknown.size:
         line = unknown[0] + 2
-        raise ValueError(f"{path}, line {line}: unknown class {str(classes[unknown[0]])!r}; expected one of {CLASSES}")
+        raise DataError(f"{path}, line {line}: unknown class {str(classes[unknown[0]])!r}; expected one of {CLASSES}")
     numeric = np.char.isdigit(track_text)
     if not numeric.all():
         line = np.flatnonzero(~numeric)[0]
-        raise ValueError(
-            f"{path}, line {line + 2}, column trackId: expected an integer, got {str(track_text[line])!r}"
-        )
+        raise DataError(f"{path}, line {line + 2}, column trackId: expected an integer, got {str(track_text[line])!r}")
     return track_text.astype(np.int64), classes
 
 
@@ -196,12 +195,12 @@ def read_tracks(path: str | os.PathLike) -> dict[str, np.ndarray]:
     try:
         table = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, usecols=columns, ndmin=2, comments=None)
     except ValueError:
-        raise ValueError(_locate_bad_row(path, header, columns)) from None
+        raise DataError(_locate_bad_row(path, header, columns)) from None
     if table.size == 0:
-        raise ValueError(f"{path}: no track rows after the header")
+        raise DataError(f"{path}: no track rows after the header")
     # every non-blank line must have the header's column count: count the commas instead of splitting lines
     if text.count(",") != (len(header) - 1) * (len(table) + 1) or not np.isfinite(table).all():
-        raise ValueError(_locate_bad_row(path, header, columns))
+        raise DataError(_locate_bad_row(path, header, columns))
     return {
         "recordingId": table[:, 0].astype(np.int64),
         "trackId": table[:, 1].astype(np.int64),
@@ -216,9 +215,9 @@ def _meters_per_pixel(folder: Path, recording: str, scale: str) -> tuple[Locatio
     meta = read_recording_meta(meta_path)
     location = location_of_recording(int(meta["recordingId"]))
     if int(meta["recordingId"]) != int(recording):
-        raise ValueError(f"{meta_path}: recordingId {meta['recordingId']} does not match the file name ({recording})")
+        raise DataError(f"{meta_path}: recordingId {meta['recordingId']} does not match the file name ({recording})")
     if int(meta["locationId"]) != location.location_id:
-        raise ValueError(
+        raise DataError(
             f"{meta_path}: locationId {meta['locationId']}, but recording {recording} belongs to location "
             f"{location.location_id} ({location.name}, {location.scene}) in the authors' mapping"
         )
@@ -227,7 +226,7 @@ def _meters_per_pixel(folder: Path, recording: str, scale: str) -> tuple[Locatio
     elif scale == "authors":
         ortho = location.authors_ortho_px_to_meter
     else:
-        raise ValueError(f"scale must be 'recording' or 'authors', got {scale!r}")
+        raise DataError(f"scale must be 'recording' or 'authors', got {scale!r}")
     return location, ortho * BACKGROUND_SCALE_DOWN
 
 
@@ -243,7 +242,7 @@ def _window_recording(folder: Path, recording: str, *, step, window, stride, sca
     known = meta_ids[order][where] == tracks["trackId"]
     if not known.all():
         row = np.flatnonzero(~known)[0]
-        raise ValueError(
+        raise DataError(
             f"{tracks_path}, line {row + 2}: trackId {tracks['trackId'][row]} is not in {recording}_tracksMeta.csv"
         )
     meta_codes = (meta_classes[:, None] == np.array(CLASSES)[None, :]).argmax(axis=1)
@@ -297,7 +296,7 @@ def load_windows(
         classes = [classes] if isinstance(classes, str) else list(classes)
         unknown = sorted(set(classes) - set(CLASSES))
         if unknown:
-            raise ValueError(f"Unknown inD class(es) {unknown}; expected a subset of {list(CLASSES)}.")
+            raise DataError(f"Unknown inD class(es) {unknown}; expected a subset of {list(CLASSES)}.")
     found = find_recordings(root)
     if recordings is None:
         selected = sorted(found)
@@ -306,12 +305,12 @@ def load_windows(
         selected = sorted({f"{int(r):02d}" for r in recordings})
         missing = [r for r in selected if r not in found]
         if missing:
-            raise ValueError(f"inD recording(s) {missing} not found under {root}; available: {sorted(found)}")
+            raise DataError(f"inD recording(s) {missing} not found under {root}; available: {sorted(found)}")
     if scenes is not None:
         scenes = {scenes} if isinstance(scenes, str) else set(scenes)
         known = {location.scene for location in LOCATIONS}
         if not scenes <= known:
-            raise ValueError(f"Unknown inD scene(s) {sorted(scenes - known)}; expected some of {sorted(known)}")
+            raise DataError(f"Unknown inD scene(s) {sorted(scenes - known)}; expected some of {sorted(known)}")
         selected = [r for r in selected if location_of_recording(int(r)).scene in scenes]
     cache = resolve_cache_dir(cache_dir)
     settings = {
@@ -364,10 +363,10 @@ def load_windows(
             )
         )
     if not parts:
-        raise ValueError(f"No inD recordings under {root} match recordings={recordings}, scenes={scenes}.")
+        raise DataError(f"No inD recordings under {root} match recordings={recordings}, scenes={scenes}.")
     result = Windows.concat(parts)
     if len(result) == 0:
-        raise ValueError(
+        raise DataError(
             f"No inD windows under {root} for recordings={selected}, classes={classes}, window={window}, "
             f"min_avg_speed={min_avg_speed}."
         )

@@ -27,7 +27,7 @@ import torch
 import zarr
 from torch.utils.data import Dataset
 
-from peft_motion.errors import DataError, DataFileNotFoundError
+from ..errors import DataError, DataFileNotFoundError
 
 
 __all__ = [

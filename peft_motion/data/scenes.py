@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..errors import DataError, DataFileNotFoundError, UnsafeFileError
 from .cache import cache_key, load_npz, resolve_cache_dir, save_npz
 
 
@@ -64,9 +65,12 @@ def read_mask(path: str | os.PathLike) -> np.ndarray:
     """A label mask as (H, W) uint8 class ids."""
     mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if mask is None:
-        raise FileNotFoundError(f"Cannot read the semantic mask {path} (missing or not an image).")
+        why = "not an image (a one-channel 8-bit PNG expected)" if Path(path).is_file() else "no such file"
+        raise DataFileNotFoundError(f"Cannot read the semantic mask {path}: {why}.")
     if mask.ndim != 2:
-        raise ValueError(f"{path}: a semantic mask must have one channel of class ids, got shape {mask.shape}.")
+        raise DataError(f"{path}: a semantic mask must have one channel of class ids, got shape {mask.shape}.")
+    if mask.dtype != np.uint8:
+        raise DataError(f"{path}: a semantic mask must hold 8-bit class ids, got {mask.dtype} pixels.")
     return mask
 
 
@@ -74,14 +78,14 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     """A scene image as (H, W, 3) uint8, in OpenCV's BGR order."""
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
-        raise FileNotFoundError(f"Cannot read the scene image {path} (missing or not an image).")
+        raise DataFileNotFoundError(f"Cannot read the scene image {path} (missing or not an image).")
     return image
 
 
 def resize(array: np.ndarray, factor: float, *, nearest: bool) -> np.ndarray:
     """`cv2.resize` by `factor` on both axes: `INTER_NEAREST` for label maps, `INTER_AREA` for images."""
     if factor <= 0:
-        raise ValueError(f"resize_factor must be > 0, got {factor}.")
+        raise DataError(f"resize_factor must be > 0, got {factor}.")
     interpolation = cv2.INTER_NEAREST if nearest else cv2.INTER_AREA
     return cv2.resize(array, (0, 0), fx=factor, fy=factor, interpolation=interpolation)
 
@@ -98,7 +102,7 @@ def pad_to_multiple(array: np.ndarray | Tensor, multiple: int = DIVISION_FACTOR)
 def one_hot(mask: np.ndarray, num_classes: int = NUM_SEMANTIC_CLASSES, source: str = "mask") -> np.ndarray:
     """(H, W) class ids → (num_classes, H, W) float32 one-hot."""
     if mask.size and int(mask.max()) >= num_classes:
-        raise ValueError(f"{source}: class id {int(mask.max())} found, expected ids in [0, {num_classes - 1}].")
+        raise DataError(f"{source}: class id {int(mask.max())} found, expected ids in [0, {num_classes - 1}].")
     return (mask[None] == np.arange(num_classes, dtype=mask.dtype)[:, None, None]).astype(np.float32)
 
 
@@ -131,7 +135,7 @@ def semantic_map_from_image(
     with torch.inference_mode():
         scores = network(batch)
     if scores.ndim != 4 or scores.shape[0] != 1 or scores.shape[2:] != batch.shape[2:]:
-        raise ValueError(
+        raise DataError(
             f"Segmentation network output for {path} must be (1, C, {batch.shape[2]}, {batch.shape[3]}), "
             f"got {tuple(scores.shape)}."
         )
@@ -157,7 +161,7 @@ def load_smp_segmentation(path: str | os.PathLike, *, trust_pickle: bool = False
     except Exception as error:
         if trust_pickle:
             raise
-        raise ValueError(
+        raise UnsafeFileError(
             f"{path} is not a plain state dict (the authors' file is a pickled smp model); pass "
             "trust_pickle=True to unpickle it if you trust its source."
         ) from error
@@ -195,12 +199,12 @@ class SceneMaps(Mapping):
         rgb: bool = False,
     ):
         if kind not in ("mask", "image"):
-            raise ValueError(f"kind must be 'mask' or 'image', got {kind!r}.")
+            raise DataError(f"kind must be 'mask' or 'image', got {kind!r}.")
         if kind == "image" and segmentation is None:
-            raise ValueError("kind='image' needs a segmentation network (see load_smp_segmentation).")
+            raise DataError("kind='image' needs a segmentation network (see load_smp_segmentation).")
         missing = {sid: str(p) for sid, p in sources.items() if not Path(p).is_file()}
         if missing:
-            raise FileNotFoundError(f"Missing scene {kind} file(s): {missing}.")
+            raise DataFileNotFoundError(f"Missing scene {kind} file(s): {missing}.")
         self.sources = {sid: Path(p) for sid, p in sources.items()}
         self.resize_factor = resize_factor
         self.kind = kind
@@ -227,7 +231,7 @@ class SceneMaps(Mapping):
         if missing:
             where = root / "masks" if kind == "mask" else root / "annotations"
             hint = "; use kind='image' with a segmentation network for videos without a mask" if kind == "mask" else ""
-            raise FileNotFoundError(
+            raise DataFileNotFoundError(
                 f"No SDD scene {kind} for {', '.join(missing)} under {where} "
                 f"(expected {sources[missing[0]].relative_to(root)}){hint}."
             )
@@ -277,7 +281,7 @@ def crop(scene: Tensor, center_xy, size: int) -> tuple[Tensor, np.ndarray]:
     Returns the crop and its origin `(x0, y0)` in the scene's pixels: crop coordinates = scene coordinates − origin.
     """
     if size % DIVISION_FACTOR:
-        raise ValueError(f"crop size must be a multiple of {DIVISION_FACTOR}, got {size}.")
+        raise DataError(f"crop size must be a multiple of {DIVISION_FACTOR}, got {size}.")
     origin = np.round(np.asarray(center_xy, dtype=np.float64)).astype(np.int64) - size // 2
     height, width = scene.shape[-2:]
     out = scene.new_zeros((scene.shape[0], size, size))
@@ -298,7 +302,7 @@ def rotate_flip(scene: Tensor, xy: Tensor, transform: int) -> tuple[Tensor, Tens
     `transform >= 4`. Pixel centres are at integer coordinates, so a point stays on the same pixel content.
     """
     if not 0 <= transform < NUM_TRANSFORMS:
-        raise ValueError(f"transform must be in [0, {NUM_TRANSFORMS - 1}], got {transform}.")
+        raise DataError(f"transform must be in [0, {NUM_TRANSFORMS - 1}], got {transform}.")
     x, y = xy[..., 0], xy[..., 1]
     quarter_turns = transform % 4
     height, width = scene.shape[-2:]

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from ..errors import DataError, DataFileNotFoundError
 from .cache import cached_arrays, resolve_cache_dir
 
 
@@ -64,11 +65,11 @@ class Windows:
         n = len(self.xy)
         for name in self._per_window:
             if len(getattr(self, name)) != n:
-                raise ValueError(f"Windows.{name} has {len(getattr(self, name))} rows, expected {n} (as xy).")
+                raise DataError(f"Windows.{name} has {len(getattr(self, name))} rows, expected {n} (as xy).")
         if self.xy.ndim != 3 or self.xy.shape[2] != 2:
-            raise ValueError(f"Windows.xy must have shape (N, T, 2), got {self.xy.shape}.")
+            raise DataError(f"Windows.xy must have shape (N, T, 2), got {self.xy.shape}.")
         if not 1 < self.obs_len < self.xy.shape[1]:
-            raise ValueError(f"obs_len must be in [2, T-1] = [2, {self.xy.shape[1] - 1}], got {self.obs_len}.")
+            raise DataError(f"obs_len must be in [2, T-1] = [2, {self.xy.shape[1] - 1}], got {self.obs_len}.")
 
     def __len__(self) -> int:
         return len(self.xy)
@@ -101,11 +102,11 @@ class Windows:
     def concat(cls, parts: list[Windows]) -> Windows:
         """Windows of all `parts`, in order (same window length, obs_len and step)."""
         if not parts:
-            raise ValueError("Windows.concat needs at least one part.")
+            raise DataError("Windows.concat needs at least one part.")
         first = parts[0]
         for part in parts[1:]:
             if (part.window, part.obs_len, part.step) != (first.window, first.obs_len, first.step):
-                raise ValueError(
+                raise DataError(
                     f"Cannot concatenate windows of (T, obs_len, step) {(part.window, part.obs_len, part.step)} "
                     f"and {(first.window, first.obs_len, first.step)}."
                 )
@@ -142,7 +143,7 @@ def window_rows(
     Windows come out in (track, frame) order.
     """
     if min(step, window, stride) < 1:
-        raise ValueError(f"step, window and stride must be >= 1, got {step}, {window}, {stride}.")
+        raise DataError(f"step, window and stride must be >= 1, got {step}, {window}, {stride}.")
     n = len(track_id)
     if n == 0:
         return np.empty((0, window), dtype=np.int64)
@@ -175,7 +176,7 @@ def scene_id_of(annotation_file: str | os.PathLike) -> str:
     video_dir = Path(annotation_file).parent
     video = video_dir.name
     if not video.startswith("video") or not video[5:].isdigit():
-        raise ValueError(f"{annotation_file}: expected the folder layout <scene>/video<N>/annotations.txt.")
+        raise DataError(f"{annotation_file}: expected the folder layout <scene>/video<N>/annotations.txt.")
     return f"{video_dir.parent.name}_{int(video[5:])}"
 
 
@@ -185,7 +186,7 @@ def find_annotation_files(root: str | os.PathLike) -> dict[str, Path]:
     base = root / "annotations" if (root / "annotations").is_dir() else root
     files = sorted(base.glob("*/video*/annotations.txt"))
     if not files:
-        raise FileNotFoundError(
+        raise DataFileNotFoundError(
             f"No SDD annotation files under {root}: expected {root}/annotations/<scene>/video<N>/annotations.txt "
             "(see DATASETS.md)."
         )
@@ -243,11 +244,11 @@ def numeric_rows(path: Path, text: str, num_columns: int, diagnose, what: str = 
     try:
         rows = np.loadtxt(io.StringIO(text), dtype=np.float64, comments=None, ndmin=2)
     except ValueError:
-        raise ValueError(diagnose()) from None
+        raise DataError(diagnose()) from None
     if rows.size == 0:
-        raise ValueError(f"{path}: no {what} rows.")
+        raise DataError(f"{path}: no {what} rows.")
     if rows.shape[1] != num_columns or not np.isfinite(rows).all():
-        raise ValueError(diagnose())
+        raise DataError(diagnose())
     return rows
 
 
@@ -280,7 +281,7 @@ def resolve_obs_len(window: int, obs_len: int | None) -> int:
     if obs_len is not None:
         return obs_len
     if window not in _DEFAULT_OBS_LEN:
-        raise ValueError(f"obs_len is needed for window={window} (known defaults: {_DEFAULT_OBS_LEN}).")
+        raise DataError(f"obs_len is needed for window={window} (known defaults: {_DEFAULT_OBS_LEN}).")
     return _DEFAULT_OBS_LEN[window]
 
 
@@ -317,7 +318,7 @@ def load_windows(
         labels = [labels] if isinstance(labels, str) else list(labels)
         unknown = sorted(set(labels) - set(LABELS))
         if unknown:
-            raise ValueError(f"Unknown SDD label(s) {unknown}; expected a subset of {list(LABELS)}.")
+            raise DataError(f"Unknown SDD label(s) {unknown}; expected a subset of {list(LABELS)}.")
     files = find_annotation_files(root)
     requested = _select_scenes(files, scenes, root)
     cache = resolve_cache_dir(cache_dir)
@@ -340,7 +341,7 @@ def load_windows(
             else np.isin(arrays["label_code"], label_codes)
         )
         if scenes is not None and not keep.any():
-            raise ValueError(
+            raise DataError(
                 f"{path}: no {window}-position windows (step {step}) left for scene {scene_id} after filtering "
                 f"labels={labels}."
             )
@@ -359,7 +360,7 @@ def load_windows(
         )
     result = Windows.concat(parts)
     if len(result) == 0:
-        raise ValueError(f"No SDD windows under {root} for scenes={scenes}, labels={labels}, window={window}.")
+        raise DataError(f"No SDD windows under {root} for scenes={scenes}, labels={labels}, window={window}.")
     return result
 
 
@@ -372,6 +373,6 @@ def _select_scenes(files: dict[str, Path], scenes, root) -> list[str]:
     for name in scenes:
         matches = {sid for sid in files if sid == name or sid.rsplit("_", 1)[0] == name}
         if not matches:
-            raise ValueError(f"Scene {name!r} not found under {root}; available: {', '.join(sorted(files))}.")
+            raise DataError(f"Scene {name!r} not found under {root}; available: {', '.join(sorted(files))}.")
         selected |= matches
     return sorted(selected)

@@ -23,6 +23,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..errors import DataError
 from .cache import save_json
 
 
@@ -52,7 +53,7 @@ class Split:
             + np.intersect1d(self.val, self.test).size
         )
         if overlap:
-            raise ValueError(f"Split parts overlap in {overlap} id(s).")
+            raise DataError(f"Split parts overlap in {overlap} id(s).")
 
     def with_train(self, train: np.ndarray, **info) -> Split:
         """The same val/test with another training set (e.g. the N_target subset)."""
@@ -62,14 +63,14 @@ class Split:
         """Raise if this split cannot index `windows` (ids out of range, or another window count recorded)."""
         recorded = self.info.get("num_windows")
         if recorded is not None and recorded != len(windows):
-            raise ValueError(
+            raise DataError(
                 f"Split made for {recorded} windows, given {len(windows)} (other scenes/labels/settings?)."
             )
         largest = max(
             (int(getattr(self, n).max()) for n in ("train", "val", "test") if getattr(self, n).size), default=-1
         )
         if largest >= len(windows):
-            raise ValueError(f"Split id {largest} out of range for {len(windows)} windows.")
+            raise DataError(f"Split id {largest} out of range for {len(windows)} windows.")
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the split atomically as JSON."""
@@ -86,12 +87,12 @@ class Split:
         try:
             payload = json.loads(Path(path).read_text())
         except json.JSONDecodeError as error:
-            raise ValueError(f"{path}: not a valid split file ({error}).") from None
+            raise DataError(f"{path}: not a valid split file ({error}).") from None
         missing = [key for key in ("format_version", "train", "val", "test") if key not in payload]
         if missing:
-            raise ValueError(f"{path}: split file lacks {missing}.")
+            raise DataError(f"{path}: split file lacks {missing}.")
         if payload["format_version"] != SPLIT_FORMAT_VERSION:
-            raise ValueError(f"{path}: split format {payload['format_version']}, expected {SPLIT_FORMAT_VERSION}.")
+            raise DataError(f"{path}: split format {payload['format_version']}, expected {SPLIT_FORMAT_VERSION}.")
         return cls(payload["train"], payload["val"], payload["test"], payload.get("info", {}))
 
     def __eq__(self, other) -> bool:
@@ -105,10 +106,10 @@ class Split:
 def resolve_count(value: float, total: int, name: str) -> int:
     """A count (`value > 1`, must be whole) or a fraction of `total` (`0 <= value <= 1`, rounded down)."""
     if value < 0:
-        raise ValueError(f"{name} must be >= 0, got {value}.")
+        raise DataError(f"{name} must be >= 0, got {value}.")
     if value > 1:
         if float(value) != int(value):
-            raise ValueError(f"{name}={value}: counts (> 1) must be whole numbers.")
+            raise DataError(f"{name}={value}: counts (> 1) must be whole numbers.")
         return int(value)
     return int(value * total)
 
@@ -116,7 +117,7 @@ def resolve_count(value: float, total: int, name: str) -> int:
 def _sizes(total: int, val: float, test: float) -> tuple[int, int]:
     n_val, n_test = resolve_count(val, total, "val"), resolve_count(test, total, "test")
     if n_val + n_test > total:
-        raise ValueError(f"val ({n_val}) + test ({n_test}) exceed the {total} available ids.")
+        raise DataError(f"val ({n_val}) + test ({n_test}) exceed the {total} available ids.")
     return n_val, n_test
 
 
@@ -145,16 +146,16 @@ def select_n_target(
     """The N_target training ids: the first `n` sorted ids (authors) or `n` drawn with `seed` (sorted)."""
     train_ids = np.unique(np.asarray(train_ids, dtype=np.int64))
     if n < 1:
-        raise ValueError(f"N_target must be >= 1, got {n}.")
+        raise DataError(f"N_target must be >= 1, got {n}.")
     if n > len(train_ids):
-        raise ValueError(f"N_target={n} exceeds the {len(train_ids)} training windows available.")
+        raise DataError(f"N_target={n} exceeds the {len(train_ids)} training windows available.")
     if rule == "first":
         return train_ids[:n]
     if rule == "random":
         if seed is None:
-            raise ValueError("rule='random' needs a seed.")
+            raise DataError("rule='random' needs a seed.")
         return np.sort(np.random.default_rng(seed).choice(train_ids, size=n, replace=False))
-    raise ValueError(f"rule must be 'first' or 'random', got {rule!r}.")
+    raise DataError(f"rule must be 'first' or 'random', got {rule!r}.")
 
 
 def few_shot_split(split: Split, n_target: int, rule: Literal["first", "random"] = "first", seed=None) -> Split:

@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..errors import DataError
 from .cache import atomic_write, save_json
 
 
@@ -105,9 +106,9 @@ class MotionStyle:
 
     def __post_init__(self):
         if self.network not in ("pavement", "road"):
-            raise ValueError(f"MotionStyle {self.label}: network must be 'pavement' or 'road', got {self.network!r}")
+            raise DataError(f"MotionStyle {self.label}: network must be 'pavement' or 'road', got {self.network!r}")
         if self.speed <= 0 or self.radius <= 0 or self.spawn_rate < 0:
-            raise ValueError(f"MotionStyle {self.label}: speed and radius must be > 0 and spawn_rate >= 0")
+            raise DataError(f"MotionStyle {self.label}: speed and radius must be > 0 and spawn_rate >= 0")
 
 
 _WALKABLE = (SemanticClass.PAVEMENT, SemanticClass.GRASS)
@@ -237,7 +238,7 @@ def _road_positions(length: float, count: int, corridor: float, rng: np.random.G
     gap = corridor + 6.0
     free = length - 2 * (corridor / 2 + 4.0) - (count - 1) * gap
     if free < 0:
-        raise ValueError(f"Scene of {length:.1f} m is too small for {count} roads of corridor {corridor:.1f} m")
+        raise DataError(f"Scene of {length:.1f} m is too small for {count} roads of corridor {corridor:.1f} m")
     offsets = np.sort(rng.uniform(0, free, count))
     return corridor / 2 + 4.0 + offsets + np.arange(count) * gap
 

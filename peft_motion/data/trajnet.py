@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import DataError, DataFileNotFoundError
 from .sdd import (
     SHORT_TERM,
     Windows,
@@ -45,15 +46,15 @@ def find_track_files(root: str | os.PathLike, split: str | None = None) -> dict[
     root = Path(root)
     splits = SPLITS if split is None else (split,)
     if split is not None and split not in SPLITS:
-        raise ValueError(f"TrajNet split must be one of {SPLITS}, got {split!r}.")
+        raise DataError(f"TrajNet split must be one of {SPLITS}, got {split!r}.")
     files: dict[str, Path] = {}
     for name in splits:
         for path in sorted((root / name).glob("*.txt")):
             if path.stem in files:
-                raise ValueError(f"{path}: scene {path.stem} is also in {files[path.stem]} (a video in two splits).")
+                raise DataError(f"{path}: scene {path.stem} is also in {files[path.stem]} (a video in two splits).")
             files[path.stem] = path
     if not files:
-        raise FileNotFoundError(
+        raise DataFileNotFoundError(
             f"No TrajNet track files under {root}: expected {root}/{{train,test}}/<scene>_<N>.txt (see DATASETS.md)."
         )
     return files
@@ -87,12 +88,12 @@ def read_tracks(path: str | os.PathLike) -> np.ndarray:
         fractional = np.flatnonzero(values != np.round(values))
         if len(fractional):
             line = fractional[0] + 1
-            raise ValueError(f"{path}, line {line}: {name} must be an integer, got {values[fractional[0]]}")
+            raise DataError(f"{path}, line {line}: {name} must be an integer, got {values[fractional[0]]}")
     order = np.lexsort((frames, tracks))
     same = (tracks[order][1:] == tracks[order][:-1]) & (frames[order][1:] == frames[order][:-1])
     if same.any():
         first, second = sorted(order[np.flatnonzero(same)[0] : np.flatnonzero(same)[0] + 2])
-        raise ValueError(
+        raise DataError(
             f"{path}, line {second + 1}: duplicated (frame {int(frames[second])}, track_id {int(tracks[second])}), "
             f"first at line {first + 1}"
         )
@@ -106,7 +107,7 @@ def _window_file(path: Path, *, step: int, window: int, stride: int) -> tuple[di
     track_id = rows[:, 1].astype(np.int64)
     off_grid = np.flatnonzero(frame % step != frame[np.lexsort((frame, track_id))][0] % step)
     if len(off_grid):
-        raise ValueError(
+        raise DataError(
             f"{path}, line {off_grid[0] + 1}: frame {frame[off_grid[0]]} is off the {step}-frame grid of the file "
             f"(set step to the file's frame spacing)"
         )
@@ -143,7 +144,7 @@ def load_windows(
         scenes = [scenes] if isinstance(scenes, str) else list(scenes)
         unknown = sorted(set(scenes) - set(files))
         if unknown:
-            raise ValueError(f"Scenes {unknown} not found under {root}; available: {', '.join(sorted(files))}.")
+            raise DataError(f"Scenes {unknown} not found under {root}; available: {', '.join(sorted(files))}.")
         files = {sid: files[sid] for sid in sorted(scenes)}
     parts, skipped = [], {}
     for scene_id, path in sorted(files.items()):
@@ -171,5 +172,5 @@ def load_windows(
         )
     result = Windows.concat(parts)
     if len(result) == 0:
-        raise ValueError(f"No {window}-position windows in the TrajNet files under {root} (split={split}).")
+        raise DataError(f"No {window}-position windows in the TrajNet files under {root} (split={split}).")
     return result

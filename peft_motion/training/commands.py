@@ -5,9 +5,7 @@ calls the library and prints where the results went. The heavy imports happen wh
 """
 
 import argparse
-import functools
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -99,33 +97,18 @@ def add_training_commands(subparsers) -> None:
     demo.set_defaults(handler=_demo)
 
 
-def _reporting_config_errors(handler):
-    """Print a ``ConfigError`` as one line (exit status 2) instead of a traceback."""
-
-    @functools.wraps(handler)
-    def run(args) -> int:
-        from peft_motion.training.config import ConfigError
-
-        try:
-            return handler(args)
-        except ConfigError as error:
-            print(f"peft-motion {args.command}: error: {error}", file=sys.stderr)
-            return 2
-
-    return run
-
-
 def _add_config(parser) -> None:
     parser.add_argument("config", type=Path, help="experiment YAML (see experiments/)")
     parser.add_argument("--output-dir", type=Path, default=None, help="override output_dir")
 
 
 def _load(args, **overrides):
-    from peft_motion.training.config import load_experiment_config
+    from peft_motion.training.config import check_output_dir, load_experiment_config
 
     config = load_experiment_config(args.config, overrides=overrides)
     if args.output_dir is not None:
         config.output_dir = args.output_dir
+    check_output_dir(config)
     if config.torch_threads:
         import torch
 
@@ -140,7 +123,6 @@ def _data(config):
     return build_experiment_data(config, model_config(config))
 
 
-@_reporting_config_errors
 def _pretrain(args) -> int:
     from peft_motion.training.experiment import pretrain
 
@@ -153,7 +135,6 @@ def _pretrain(args) -> int:
     return 0
 
 
-@_reporting_config_errors
 def _adapt(args) -> int:
     from dataclasses import replace
 
@@ -183,7 +164,6 @@ def _adapt(args) -> int:
     return 0
 
 
-@_reporting_config_errors
 def _evaluate(args) -> int:
     from peft_motion.data.cache import save_json
     from peft_motion.training.config import ConfigError
@@ -252,15 +232,15 @@ def _evaluation_path(config, checkpoint: Path, name: str, folder: str = "evaluat
     return config.output_dir / folder / slug / f"{name}.json"
 
 
-@_reporting_config_errors
 def _visualize(args) -> int:
+    from peft_motion.training.config import ConfigError
     from peft_motion.training.protocol import plot_adaptation
 
     config = _load(args)
     if not (args.checkpoint / "config.json").is_file() and not (args.checkpoint / "adapter_config.json").is_file():
-        raise SystemExit(f"peft-motion visualize: {args.checkpoint} is not a saved model or adapter folder")
+        raise ConfigError(f"{args.checkpoint} is not a saved model or adapter folder (no config.json)")
     if args.windows is not None and args.windows < 1:
-        raise SystemExit(f"peft-motion visualize: --windows must be >= 1, got {args.windows}")
+        raise ConfigError(f"--windows must be >= 1, got {args.windows}")
     out = args.out or _evaluation_path(config, args.checkpoint, args.split, folder="plots").with_suffix(".png")
     paths = plot_adaptation(
         config,
@@ -277,7 +257,6 @@ def _visualize(args) -> int:
     return 0
 
 
-@_reporting_config_errors
 def _benchmark(args) -> int:
     from peft_motion.training.protocol import run_benchmark
 
@@ -297,7 +276,6 @@ def _print_benchmark(result) -> None:
         print("Plots: " + ", ".join(str(p) for p in result.plots))
 
 
-@_reporting_config_errors
 def _demo(args) -> int:
     from peft_motion.training.protocol import run_benchmark
 

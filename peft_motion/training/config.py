@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from peft_motion.adaptation import METHODS as ADAPTATION_METHODS
+from peft_motion.errors import OutputDirError, PeftMotionError
 from peft_motion.precision import PRECISIONS
 from peft_motion.training.trainer import BATCHINGS, LR_SCHEDULES, VALIDATION_METRICS
 from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
@@ -40,6 +41,7 @@ __all__ = [
     "PretrainConfig",
     "check_checkpoint_fits",
     "check_n_target",
+    "check_output_dir",
     "load_experiment_config",
 ]
 
@@ -54,7 +56,7 @@ GROUP_ALIASES = {"S": "scene", "A": "agent", "F": "fusion"}
 """The paper's Y-Net-Mod table names encoder groups by letter: S(cene), A(gent motion), F(usion)."""
 
 
-class ConfigError(ValueError):
+class ConfigError(PeftMotionError, ValueError):
     """A config file (or what it names) cannot be used; the message names the file, the field and the fix."""
 
 
@@ -492,6 +494,17 @@ def _check_typed(path: Path, field_name: str, value, hint) -> None:
 
 def _describe(hint) -> str:
     return getattr(hint, "__name__", None) if isinstance(hint, type) else str(hint).replace("typing.", "")
+
+
+def check_output_dir(config: ExperimentConfig) -> None:
+    """``output_dir`` must be a folder or creatable as one: no regular file at it or above it."""
+    for folder in (config.output_dir, *config.output_dir.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise OutputDirError(
+                    f"{config.path}: field 'output_dir': {config.output_dir} cannot be a folder, {folder} is a file"
+                )
+            return
 
 
 def _boolean(path: Path, field_name: str, value) -> bool:

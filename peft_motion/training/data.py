@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from peft_motion.errors import DataError
 from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
 
 
@@ -152,18 +153,26 @@ def _ind_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: s
 
 def _check_sdd_mask_sizes(config: ExperimentConfig, root: Path, sources: dict[str, Path]) -> None:
     """An SDD mask must have its reference image's size (the trajectories are in that image's pixels)."""
-    from PIL import Image
-
     for scene_id, mask in sources.items():
         image = _sdd_scene_file(config, root, scene_id, "image")
         if image.is_file():
-            with Image.open(image) as reference, Image.open(mask) as labels:
+            with _open_image(image) as reference, _open_image(mask) as labels:
                 if reference.size != labels.size:
                     raise ConfigError(
                         f"{config.path}: scene mask {mask} is {labels.size[0]}x{labels.size[1]} px but its reference "
                         f"image {image} is {reference.size[0]}x{reference.size[1]} (width x height): the mask does not "
                         "belong to this video"
                     )
+
+
+def _open_image(path: Path):
+    """``PIL.Image.open`` whose failure (not an image, unreadable) is a ``DataError`` naming the file."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        return Image.open(path)
+    except (UnidentifiedImageError, OSError) as error:
+        raise DataError(f"{path}: not a readable image ({type(error).__name__}: {error})") from None
 
 
 def _trajnet_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: str) -> Path:

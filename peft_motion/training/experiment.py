@@ -9,6 +9,7 @@ loaded back with ``load_model``, which checks that a checkpoint fits the configu
 import json
 import shutil
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,14 +73,34 @@ def load_model(config: ExperimentConfig, checkpoint: str | Path):
         base_path = json.loads(adapter_config.read_text()).get("base_model_name_or_path")
         if not base_path or not (Path(base_path) / "config.json").is_file():
             raise ConfigError(f"{checkpoint}: adapter's base model {base_path!r} is not a saved model folder")
-        return PeftModel.from_pretrained(load_model(config, base_path), checkpoint)
+        with _refusing_pickles(checkpoint):
+            return PeftModel.from_pretrained(load_model(config, base_path), checkpoint)
     if not checkpoint.is_dir():
         raise ConfigError(f"{checkpoint}: checkpoint folder not found")
     check_checkpoint_fits(checkpoint, model_config(config))
     try:
-        return _model_class(config).from_pretrained(checkpoint.resolve())
+        with _refusing_pickles(checkpoint):
+            return _model_class(config).from_pretrained(checkpoint.resolve())
     except (RuntimeError, ValueError, OSError) as error:
         raise ConfigError(f"{checkpoint}: cannot load into {config.model.type}: {error}") from None
+
+
+@contextmanager
+def _refusing_pickles(folder: Path):
+    """torch's safe loader refusing a pickled weights file becomes an ``UnsafeFileError`` naming the file."""
+    import pickle
+
+    from peft_motion.errors import UnsafeFileError
+
+    try:
+        yield
+    except pickle.UnpicklingError:
+        files = sorted(str(p) for p in folder.glob("*.bin")) or [str(folder)]
+        raise UnsafeFileError(
+            f"{', '.join(files)}: refused: the weights file pickles Python objects, and unpickling it could run "
+            "code; only safetensors or plain tensor state dicts are loaded (re-save a trusted copy with "
+            "save_pretrained)"
+        ) from None
 
 
 def train(

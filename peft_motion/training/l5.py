@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from peft_motion.errors import DataError
 from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
 
 
@@ -48,15 +49,15 @@ def open_loop_errors(positions: torch.Tensor, targets: torch.Tensor, availabilit
     available step is an error (the datasets here keep only frames with a logged future).
     """
     if positions.shape != targets.shape or positions.ndim != 3 or positions.shape[-1] != 2:
-        raise ValueError(
+        raise DataError(
             f"positions and targets must be (B, T, 2), got {tuple(positions.shape)} and {tuple(targets.shape)}"
         )
     if availabilities.shape != positions.shape[:2]:
-        raise ValueError(f"availabilities must be {tuple(positions.shape[:2])}, got {tuple(availabilities.shape)}")
+        raise DataError(f"availabilities must be {tuple(positions.shape[:2])}, got {tuple(availabilities.shape)}")
     available = availabilities > 0
     counts = available.sum(dim=1)
     if (counts == 0).any():
-        raise ValueError("open_loop_errors: a sample has no available future step")
+        raise DataError("open_loop_errors: a sample has no available future step")
     errors = torch.linalg.vector_norm(positions - targets, dim=-1)
     ade = (errors * available).sum(dim=1) / counts
     steps = torch.arange(errors.shape[1], device=errors.device)

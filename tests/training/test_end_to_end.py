@@ -49,8 +49,8 @@ def test_pretrain_adapt_evaluate_commands_chain_and_agree(tiny_experiment, capsy
     plots = [Path(p) for p in capsys.readouterr().out.rsplit("Plots: ", 1)[1].strip().split(", ")]
     assert [p.name for p in plots] == ["target_test.png", "target_test_goal_change.png"]
     assert all(p.parent.parent == out / "plots" and p.stat().st_size > 5000 for p in plots)
-    with pytest.raises(SystemExit, match="nowhere is not a saved model or adapter folder"):
-        main(["visualize", str(tiny_experiment), "--checkpoint", str(out / "nowhere")])
+    assert main(["visualize", str(tiny_experiment), "--checkpoint", str(out / "nowhere")]) == 2
+    assert "peft-motion visualize: error: " in capsys.readouterr().err.replace(str(out / "nowhere"), "")
 
 
 def test_benchmark_writes_table_and_resumes_without_losing_or_duplicating_runs(tiny_experiment, capsys):

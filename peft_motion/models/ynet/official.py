@@ -19,6 +19,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from ...errors import DataFileNotFoundError, UnsafeFileError
 from .configuration_ynet import YNET_PRESETS, YNetConfig, YNetModConfig
 
 
@@ -58,7 +59,7 @@ def read_official_checkpoint(path_or_state_dict, allow_pickle: bool = False) -> 
     if isinstance(source, (str, os.PathLike)):
         path = Path(source)
         if not path.is_file():
-            raise FileNotFoundError(f"official checkpoint {str(path)!r} does not exist")
+            raise DataFileNotFoundError(f"official checkpoint {str(path)!r} does not exist")
         if path.suffix == ".safetensors":
             from safetensors.torch import load_file
 
@@ -68,7 +69,7 @@ def read_official_checkpoint(path_or_state_dict, allow_pickle: bool = False) -> 
                 source = torch.load(path, map_location="cpu", weights_only=True)
             except pickle.UnpicklingError as error:
                 if not allow_pickle:
-                    raise ValueError(
+                    raise UnsafeFileError(
                         f"{str(path)!r} is not a plain state dict (it pickles Python objects, probably a whole "
                         "module). Load it only if you trust its source, with allow_pickle=True, and save "
                         "model.save_pretrained() once to get a safe copy."
