@@ -152,9 +152,21 @@ def _ind_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: s
 
 
 def _check_sdd_mask_sizes(config: ExperimentConfig, root: Path, sources: dict[str, Path]) -> None:
-    """An SDD mask must have its reference image's size (the trajectories are in that image's pixels)."""
+    """An SDD mask must have its reference image's size (the trajectories are in that image's pixels). A video
+    without ``reference.jpg`` cannot be checked: an error, or with ``data.missing_scene_maps: skip`` a warning,
+    naming the videos and the skipped check."""
+    images = {scene_id: _sdd_scene_file(config, root, scene_id, "image") for scene_id in sources}
+    unchecked = sorted(scene_id for scene_id, image in images.items() if not image.is_file())
+    if unchecked:
+        message = (
+            f"{config.path}: no reference image for {unchecked} (expected {images[unchecked[0]]}): the check that "
+            "each mask has its reference image's size is skipped for them"
+        )
+        if config.data.missing_scene_maps == "error":
+            raise ConfigError(f"{message}; add the images, or set data.missing_scene_maps: skip to go on unchecked")
+        warnings.warn(f"{message} (data.missing_scene_maps: skip)", stacklevel=2)
     for scene_id, mask in sources.items():
-        image = _sdd_scene_file(config, root, scene_id, "image")
+        image = images[scene_id]
         if image.is_file():
             with _open_image(image) as reference, _open_image(mask) as labels:
                 if reference.size != labels.size:

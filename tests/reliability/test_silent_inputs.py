@@ -91,3 +91,32 @@ def test_a_batch_of_one_with_three_adapter_names_is_refused():
     three = maps.expand(3, -1, -1, -1)
     shared_scene = model(scene=scene, observed_maps=three, adapter_names=["default", "other", "__base__"])
     assert shared_scene.goal_logits.shape[0] == 3  # a scene map shared by the batch still works
+
+
+def _build(config_path):
+    from peft_motion.training.config import load_experiment_config
+    from peft_motion.training.data import build_experiment_data
+    from peft_motion.training.experiment import model_config
+
+    config = load_experiment_config(config_path)
+    return build_experiment_data(config, model_config(config))
+
+
+def test_a_video_without_reference_image_fails_or_warns_naming_the_skipped_check(world_copy):
+    """Issue 27, item 6: the mask-size check needs reference.jpg; without it, an error (or a warning with
+    ``missing_scene_maps: skip``) names the video and the check."""
+    import warnings
+
+    from peft_motion.training.config import ConfigError
+
+    config, root = world_copy
+    (root / "annotations" / "plaza" / "video0" / "reference.jpg").unlink()
+    with pytest.raises(
+        ConfigError, match=r"no reference image for \['plaza_0'\].*mask has its reference image's size"
+    ):
+        _build(config)
+    config.write_text(config.read_text().replace("mode: crop", "mode: crop\n  missing_scene_maps: skip"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert len(_build(config).target_test) > 0
+    assert any("reference image" in str(w.message) and "is skipped" in str(w.message) for w in caught)
