@@ -349,9 +349,15 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     if not path.is_file():
         raise ConfigError(f"{path}: experiment config not found")
     try:
-        raw = yaml.safe_load(path.read_text()) or {}
+        raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
         raise ConfigError(f"{path}: not valid YAML: {error}") from None
+    if raw is None:
+        raise ConfigError(
+            f"{path}: the file is empty (or only comments); an experiment needs at least data, model and adapt "
+            "(see experiments/)"
+        )
+    raw = raw or {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(raw).__name__}")
     _reject_non_finite(path, raw)

@@ -16,6 +16,7 @@ aside (seeded) and the rest as the pool the N_target training windows are taken 
 """
 
 import importlib
+import sys
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -71,15 +72,21 @@ class ExperimentData:
 
 
 def ensure_synthetic_world(config: ExperimentConfig) -> Path:
-    """Generate the embedded synthetic world at the data root unless it is already there; returns its SDD root."""
+    """Generate the embedded synthetic world at the data root unless it is already there (saying so in one line on
+    stderr, so that a mistyped ``data.root`` is seen); returns its SDD root."""
     from peft_motion.data.synthetic import write_world
 
     root = config.data_root
     if not (root / "world.json").is_file():
+        seed = config.data.synthetic_seed or 0
         try:
-            write_world(root, seed=config.data.synthetic_seed or 0)
+            write_world(root, seed=seed)
         except FileExistsError as error:
             raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
+        print(
+            f"peft-motion: data.root {root} held no synthetic world: generated a new one there (seed {seed})",
+            file=sys.stderr,
+        )
     return root / "sdd"
 
 

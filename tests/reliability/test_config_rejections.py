@@ -134,3 +134,27 @@ def test_non_finite_or_mistyped_value_is_rejected_at_load_naming_the_field(tmp_p
     with pytest.raises(ConfigError, match=field) as error:
         load_experiment_config(path)
     assert str(path) in str(error.value)
+
+
+@pytest.mark.parametrize("text", ["", "\n\n", "# only a comment\n"])
+def test_an_empty_file_is_refused_saying_so(tmp_path, text):
+    """Issue 27, item 7: an empty YAML is not an experiment of all defaults."""
+    path = tmp_path / "empty.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=rf"{path}: the file is empty"):
+        load_experiment_config(path)
+
+
+def test_a_generated_synthetic_world_is_said_in_one_line(tiny_experiment, tmp_path, capfd):
+    """Issue 27, item 7: ``dataset: synthetic`` over a (mistyped) root without a world generates one, and says so."""
+    from peft_motion.training.data import ensure_synthetic_world
+
+    config = load_experiment_config(tiny_experiment)
+    config.data.root = str(tmp_path / "wrold")
+    ensure_synthetic_world(config)
+    lines = [line for line in capfd.readouterr().err.splitlines() if "generated" in line]
+    assert lines == [
+        f"peft-motion: data.root {tmp_path / 'wrold'} held no synthetic world: generated a new one there (seed 0)"
+    ]
+    ensure_synthetic_world(config)  # already there: silent
+    assert "generated" not in capfd.readouterr().err
