@@ -2,7 +2,7 @@
 
 Each command group lives in the module that owns its work and adds its sub-commands here through an
 ``add_*_commands(subparsers)`` function; this file only assembles them. Errors from what the user gave (the
-package's ``PeftMotionError`` types) and interrupts (Ctrl-C, SIGTERM) print one line,
+package's ``PeftMotionError`` types) and a SIGTERM print one line,
 ``peft-motion <command>: error: …``; ``--debug`` (anywhere on the line) or ``PEFT_MOTION_DEBUG=1`` shows the
 traceback instead.
 """
@@ -47,11 +47,14 @@ def main(argv: list[str] | None = None) -> int:
         _error_line(command, str(error))
         return 2
     except KeyboardInterrupt as error:
-        if debug:
+        # A signal turned into an interrupt (the benchmark's SIGTERM handler raises "signal N"); Ctrl-C goes on.
+        if debug or not str(error).startswith("signal "):
             raise
-        signal_number = int(str(error).rsplit(" ", 1)[-1]) if str(error).startswith("signal ") else 2
-        _error_line(command, f"interrupted ({'SIGTERM' if signal_number == 15 else 'Ctrl-C'}); finished work is kept")
-        return 128 + signal_number
+        import signal
+
+        number = int(str(error).rsplit(" ", 1)[-1])
+        _error_line(command, f"interrupted by signal {number} ({signal.Signals(number).name}); finished work is kept")
+        return 128 + number
 
 
 def _error_line(command: str, message: str) -> None:

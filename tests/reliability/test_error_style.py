@@ -120,7 +120,7 @@ def test_an_interrupt_is_one_line_with_the_signal_exit_status(tiny_experiment, c
 
     monkeypatch.setattr(protocol, "run_benchmark", interrupted)
     assert main(["benchmark", str(tiny_experiment)]) == 128 + 15
-    _one_error_line(capsys, "benchmark", "interrupted (SIGTERM)")
+    _one_error_line(capsys, "benchmark", "interrupted by signal 15 (SIGTERM)")
 
 
 def test_the_package_errors_are_the_builtin_types_callers_catch():
