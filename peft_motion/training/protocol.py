@@ -27,6 +27,7 @@ from peft_motion.training.experiment import (
     pretrain,
     pretrained_checkpoint,
 )
+from peft_motion.training.lock import holding_output_dir
 from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, write_tables
 
 
@@ -170,11 +171,13 @@ def _terminate_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+@holding_output_dir
 def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> BenchmarkResult:
     """Run (or finish) the benchmark of ``config`` and write its tables.
 
     With ``config.workers > 1`` (single-process launches only) the runs are spread over that many worker
-    processes, each with ``torch_threads`` threads; the main process alone appends to the log.
+    processes, each with ``torch_threads`` threads; the main process alone appends to the log. The output folder is
+    locked for the run: a second benchmark on it stops at once, naming the holder's PID.
     """
     from peft_motion.training.data import build_experiment_data
     from peft_motion.training.provenance import move_aside

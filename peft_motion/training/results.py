@@ -69,9 +69,15 @@ class ResultsLog:
         return records
 
     def append(self, record: dict) -> None:
+        """Append ``record`` as one line, unless a row of the same run and settings digest is already there (a
+        resumed or concurrent run must not log a run twice: skipped with a warning)."""
         for key in ("method", "n_target", "seed", "metrics"):
             if key not in record:
                 raise ValueError(f"ResultsLog.append: record needs {key!r}, got keys {sorted(record)}")
+        if self._has_row(record):
+            key = run_id(record["method"], record["n_target"], record["seed"])
+            warnings.warn(f"{self.path}: {key} with settings {record.get('settings')} is already logged; not appended")
+            return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         line = (json.dumps(record, sort_keys=True) + "\n").encode()
         descriptor = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
@@ -83,6 +89,23 @@ class ResultsLog:
             os.fsync(descriptor)
         finally:
             os.close(descriptor)
+
+    def _has_row(self, record: dict) -> bool:
+        """Whether a readable row has ``record``'s run id and settings digest."""
+        if not self.path.is_file():
+            return False
+        wanted = (record["method"], record["n_target"], record["seed"], record.get("settings"))
+        for line in self.path.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if (
+                isinstance(row, dict)
+                and (row.get("method"), row.get("n_target"), row.get("seed"), row.get("settings")) == wanted
+            ):
+                return True
+        return False
 
 
 def summarize(records, metric: str) -> dict[tuple[str, int], dict]:
