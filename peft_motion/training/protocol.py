@@ -10,6 +10,7 @@ test scenes before and after adaptation and the goal-heatmap difference). Under 
 the loop (each Trainer spans all of them); only the main process writes.
 """
 
+import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -102,11 +103,29 @@ def _worker_setup(config: ExperimentConfig, pretrained: Path, resume: bool = Tru
 
     from peft_motion.training.data import build_experiment_data
 
+    _exit_with_parent()
     torch.set_num_threads(config.torch_threads or 1)
     config = replace(config, show_progress=False)  # the main process shows one bar over the runs
     logging.disable_progress_bar()
     data = build_experiment_data(config, model_config(config))
     _WORKER.update(config=config, data=data, pretrained=pretrained, resume=resume)
+
+
+def _exit_with_parent() -> None:
+    """A worker exits at once when the benchmark's process dies (even by SIGKILL, which runs no cleanup): a daemon
+    thread waits on multiprocessing's parent sentinel, a pipe that closes with the parent."""
+    import multiprocessing
+    import threading
+
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        parent.join()
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _worker_run(run: tuple[str, int, int]) -> dict:

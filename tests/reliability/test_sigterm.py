@@ -36,9 +36,8 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux /proc to find the worker processes")
-def test_sigterm_stops_every_worker_and_logs_finished_runs(tiny_experiment, tmp_path):
+def _benchmark_with_workers(tiny_experiment, tmp_path, rows: int):
+    """A 2-worker benchmark in a subprocess, once ``rows`` runs are logged: ``(process, log, its descendants)``."""
     config = tiny_experiment.with_name("workers.yaml")
     config.write_text(tiny_experiment.read_text().replace("seeds: [1]", "seeds: [1, 2, 3]") + "workers: 2\n")
     log = tmp_path / "out" / "results.jsonl"
@@ -50,13 +49,22 @@ def test_sigterm_stops_every_worker_and_logs_finished_runs(tiny_experiment, tmp_
         stderr=subprocess.PIPE,
     )
     deadline = time.time() + 300
-    while time.time() < deadline and not (log.is_file() and log.read_text().count("\n") >= 2):
+    while time.time() < deadline and not (log.is_file() and log.read_text().count("\n") >= rows):
         assert process.poll() is None, process.stderr.read().decode()[-2000:]
         time.sleep(0.2)
     descendants = _children(process.pid)
-    assert descendants, "the benchmark runs its runs in worker processes"
+    assert len(descendants) >= 2, "the benchmark runs its runs in worker processes"
+    return process, log, descendants
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux /proc to find the worker processes")
+def test_sigterm_stops_every_worker_and_logs_finished_runs(tiny_experiment, tmp_path):
+    process, log, descendants = _benchmark_with_workers(tiny_experiment, tmp_path, rows=2)
     process.send_signal(signal.SIGTERM)
     process.wait(timeout=30)
+    err = process.stderr.read().decode()
+    assert "Traceback" not in err and "peft-motion benchmark: error: interrupted by signal 15 (SIGTERM)" in err
     time.sleep(10)
     assert not [pid for pid in descendants if _alive(pid)]
     rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
@@ -67,3 +75,20 @@ def test_sigterm_stops_every_worker_and_logs_finished_runs(tiny_experiment, tmp_
         if (d / "model").is_dir()
     }
     assert finished <= logged
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux /proc to find the worker processes")
+def test_sigkill_of_the_benchmark_leaves_no_worker_behind(tiny_experiment, tmp_path):
+    """Issue 27, item 2: SIGKILL runs no cleanup in the parent; its spawn workers (and with them the resource
+    tracker) notice it is gone and exit promptly instead of running on re-parented to PID 1."""
+    process, _, descendants = _benchmark_with_workers(tiny_experiment, tmp_path, rows=1)
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=30)
+    deadline = time.time() + 30
+    while time.time() < deadline and [pid for pid in descendants if _alive(pid)]:
+        time.sleep(0.5)
+    left = [pid for pid in descendants if _alive(pid)]
+    for pid in left:  # do not leave them running past the test
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"still running 30 s after the parent's SIGKILL: {left}"
