@@ -47,27 +47,7 @@ evaluation: {num_samples: 20}
         ("mode: crop", "mode: crop, n_target_rule: seed", r"data.n_target_rule.*'first' or 'random'"),
         ("evaluation: {num_samples: 20}", "evaluation: {num_samples: 0}", r"evaluation.num_samples.*>= 1"),
         ("n_target: [5]", "n_target: [5]\n  lr_milestones: [twenty]", r"adapt.lr_milestones.*number"),
-    ],
-)
-def test_bad_value_is_rejected_at_load_time_naming_the_field(tmp_path, old, new, field):
-    assert old in BASE
-    path = tmp_path / "exp.yaml"
-    path.write_text(BASE.replace(old, new))
-    with pytest.raises(ConfigError, match=field) as error:
-        load_experiment_config(path)
-    assert str(path) in str(error.value)
-
-
-def test_the_base_config_itself_loads(tmp_path):
-    path = tmp_path / "exp.yaml"
-    path.write_text(BASE)
-    config = load_experiment_config(path)
-    assert config.adapt.seeds == (1, 2) and config.pretrain.learning_rate == 1e-3
-
-
-@pytest.mark.parametrize(
-    "old, new, field",
-    [
+        # issue 27, item 4: non-finite and mistyped numbers, model overrides and method options included
         (
             "full: {learning_rate: 5.0e-5}",
             "full: {learning_rate: .nan}",
@@ -126,14 +106,20 @@ def test_the_base_config_itself_loads(tmp_path):
         ("evaluation: {num_samples: 20}", "evaluation: {num_samples: 20, max_test_windows: 2.5}", r"max_test_windows"),
     ],
 )
-def test_non_finite_or_mistyped_value_is_rejected_at_load_naming_the_field(tmp_path, old, new, field):
-    """Issue 27, item 4: non-finite and untyped numbers, model overrides and method options included."""
+def test_bad_value_is_rejected_at_load_time_naming_the_field(tmp_path, old, new, field):
     assert old in BASE
     path = tmp_path / "exp.yaml"
     path.write_text(BASE.replace(old, new))
     with pytest.raises(ConfigError, match=field) as error:
         load_experiment_config(path)
     assert str(path) in str(error.value)
+
+
+def test_the_base_config_itself_loads(tmp_path):
+    path = tmp_path / "exp.yaml"
+    path.write_text(BASE)
+    config = load_experiment_config(path)
+    assert config.adapt.seeds == (1, 2) and config.pretrain.learning_rate == 1e-3
 
 
 @pytest.mark.parametrize("text", ["", "\n\n", "# only a comment\n"])

@@ -21,9 +21,16 @@ def test_the_real_zarr_opens_with_every_check(l5_copy):
     assert (len(data.scenes), len(data.frames), len(data.agents)) == (1, 248, 20802)
 
 
-def test_a_frames_shape_claiming_more_rows_than_written_is_refused(l5_copy):
-    _edit_zarray(l5_copy / "frames", shape=[744])
-    with pytest.raises(DataError, match=r"frames/\.zarray: shape claims 744 rows but the last scenes\.frame_index"):
+@pytest.mark.parametrize(
+    "array, rows, pattern",
+    [
+        ("frames", 744, r"frames/\.zarray: shape claims 744 rows but the last scenes\.frame_index_interval ends at"),
+        ("agents", 30000, r"agents/\.zarray: shape claims 30000 rows.*frames\.agent_index_interval"),
+    ],
+)
+def test_a_shape_claiming_more_rows_than_written_is_refused(l5_copy, array, rows, pattern):
+    _edit_zarray(l5_copy / array, shape=[rows])
+    with pytest.raises(DataError, match=pattern):
         open_zarr(l5_copy)
 
 
@@ -34,12 +41,6 @@ def test_padded_frames_claimed_by_a_scene_are_refused_by_their_timestamps(l5_cop
     rows["frame_index_interval"][0, 1] = 744
     scenes[:] = rows
     with pytest.raises(DataError, match=r"frames: timestamps must increase within a scene, but frame 248 \(scene 0\)"):
-        open_zarr(l5_copy)
-
-
-def test_an_agents_shape_past_the_frames_intervals_is_refused(l5_copy):
-    _edit_zarray(l5_copy / "agents", shape=[30000])
-    with pytest.raises(DataError, match=r"agents/\.zarray: shape claims 30000 rows.*frames\.agent_index_interval"):
         open_zarr(l5_copy)
 
 
