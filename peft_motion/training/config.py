@@ -357,7 +357,6 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
             f"{path}: the file is empty (or only comments); an experiment needs at least data, model and adapt "
             "(see experiments/)"
         )
-    raw = raw or {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(raw).__name__}")
     _reject_non_finite(path, raw)
