@@ -78,11 +78,11 @@ def load_model(config: ExperimentConfig, checkpoint: str | Path):
     if not checkpoint.is_dir():
         raise ConfigError(f"{checkpoint}: checkpoint folder not found")
     check_checkpoint_fits(checkpoint, model_config(config))
-    try:
-        with _refusing_pickles(checkpoint):
+    with _refusing_pickles(checkpoint):
+        try:
             return _model_class(config).from_pretrained(checkpoint.resolve())
-    except (RuntimeError, ValueError, OSError) as error:
-        raise ConfigError(f"{checkpoint}: cannot load into {config.model.type}: {error}") from None
+        except (RuntimeError, ValueError, OSError) as error:
+            raise ConfigError(f"{checkpoint}: cannot load into {config.model.type}: {error}") from None
 
 
 @contextmanager
