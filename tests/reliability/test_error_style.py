@@ -25,11 +25,12 @@ def _one_error_line(capsys, command: str, *needles: str) -> str:
 
 
 def _rgb(path):
-    cv2.imwrite(str(path), np.zeros((8, 8, 3), np.uint8))
+    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)  # same size: the mask-size check passes
+    cv2.imwrite(str(path), np.repeat(mask[..., None], 3, axis=2))
 
 
 def _uint16(path):
-    cv2.imwrite(str(path), np.ones((8, 8), np.uint16))  # valid ids, but 16-bit pixels
+    cv2.imwrite(str(path), cv2.imread(str(path), cv2.IMREAD_UNCHANGED).astype(np.uint16))  # valid ids, 16-bit pixels
 
 
 def _not_png(path):
@@ -42,13 +43,22 @@ def _class_out_of_range(path):
     cv2.imwrite(str(path), mask)
 
 
-@pytest.mark.parametrize("damage", [_rgb, _uint16, _not_png, _class_out_of_range], ids=lambda f: f.__name__[1:])
-def test_a_bad_mask_is_one_error_line_naming_it(world_copy, capsys, damage):
+@pytest.mark.parametrize(
+    "damage, says",
+    [
+        (_rgb, "one channel of class ids"),
+        (_uint16, "8-bit class ids, got uint16"),
+        (_not_png, "not a readable image"),
+        (_class_out_of_range, "class id 9 found"),
+    ],
+    ids=["rgb", "uint16", "not_png", "class_out_of_range"],
+)
+def test_a_bad_mask_is_one_error_line_naming_it(world_copy, capsys, damage, says):
     config, root = world_copy
     mask = root / "masks" / "plaza_0_mask.png"
     damage(mask)
     assert main(["pretrain", str(config)]) == 2
-    _one_error_line(capsys, "pretrain", "plaza_0_mask.png")
+    _one_error_line(capsys, "pretrain", "plaza_0_mask.png", says)
 
 
 def test_prepare_sdd_data_error_is_one_line_and_debug_shows_the_traceback(world_copy, capsys, monkeypatch):
