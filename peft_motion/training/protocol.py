@@ -10,6 +10,7 @@ test scenes before and after adaptation and the goal-heatmap difference). Under 
 the loop (each Trainer spans all of them); only the main process writes.
 """
 
+import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -29,6 +30,7 @@ from peft_motion.training.experiment import (
     pretrain,
     pretrained_checkpoint,
 )
+from peft_motion.training.lock import holding_output_dir
 from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, write_tables
 
 
@@ -159,10 +161,28 @@ _WORKER = {}
 def _worker_setup(config: ExperimentConfig, pretrained: Path, resume: bool = True) -> None:
     from transformers.utils import logging
 
+    _exit_with_parent()
     torch.set_num_threads(config.torch_threads or 1)
     config = replace(config, show_progress=False)  # the main process shows one bar over the runs
     logging.disable_progress_bar()
     _WORKER.update(config=config, data=SplitData(config), pretrained=pretrained, resume=resume)
+
+
+def _exit_with_parent() -> None:
+    """A worker exits at once when the benchmark's process dies (even by SIGKILL, which runs no cleanup): a daemon
+    thread waits on multiprocessing's parent sentinel, a pipe that closes with the parent."""
+    import multiprocessing
+    import threading
+
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        parent.join()
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _worker_run(run: Run) -> dict:
@@ -227,11 +247,13 @@ def _terminate_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+@holding_output_dir
 def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> BenchmarkResult:
     """Run (or finish) the benchmark of ``config`` and write its tables.
 
     With ``config.workers > 1`` (single-process launches only) the runs are spread over that many worker
-    processes, each with ``torch_threads`` threads; the main process alone appends to the log.
+    processes, each with ``torch_threads`` threads; the main process alone appends to the log. The output folder is
+    locked for the run: a second benchmark on it stops at once, naming the holder's PID.
     """
     from peft_motion.training.provenance import move_aside
 
