@@ -5,9 +5,7 @@ calls the library and prints where the results went. The heavy imports happen wh
 """
 
 import argparse
-import functools
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -103,6 +101,12 @@ def add_training_commands(subparsers) -> None:
         default=None,
         help="run and tabulate only these seeds (default: adapt.seeds); a later run with more seeds reuses these runs",
     )
+    benchmark.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        help="run and tabulate only these methods of adapt.methods (default: all); a later run with more reuses these",
+    )
     benchmark.set_defaults(handler=_benchmark)
 
     demo = subparsers.add_parser("demo", help="The whole protocol on the embedded synthetic world (CPU-sized).")
@@ -111,33 +115,29 @@ def add_training_commands(subparsers) -> None:
     demo.set_defaults(handler=_demo)
 
 
-def _reporting_config_errors(handler):
-    """Print a ``ConfigError`` as one line (exit status 2) instead of a traceback."""
-
-    @functools.wraps(handler)
-    def run(args) -> int:
-        from peft_motion.training.config import ConfigError
-
-        try:
-            return handler(args)
-        except ConfigError as error:
-            print(f"peft-motion {args.command}: error: {error}", file=sys.stderr)
-            return 2
-
-    return run
-
-
 def _add_config(parser) -> None:
     parser.add_argument("config", type=Path, help="experiment YAML (see experiments/)")
     parser.add_argument("--output-dir", type=Path, default=None, help="override output_dir")
+    parser.add_argument(
+        "--set",
+        dest="settings",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one config field, dotted, with a YAML value (e.g. data.n_target_rule=random, precision=fp32, "
+        "adapt.methods.mosa.learning_rate=1e-3); repeatable, applied before validation",
+    )
 
 
 def _load(args, **overrides):
-    from peft_motion.training.config import load_experiment_config
+    from peft_motion.training.config import check_output_dir, load_experiment_config, parse_setting
 
+    for setting in getattr(args, "settings", ()):
+        overrides = parse_setting(setting, overrides)
     config = load_experiment_config(args.config, overrides=overrides)
     if args.output_dir is not None:
         config.output_dir = args.output_dir
+    check_output_dir(config)
     # Relative paths in the YAML resolve against the working directory: say where the data is read from.
     print(f"peft-motion {args.command}: data root {config.data_root}", file=sys.stderr)
     if config.torch_threads:
@@ -159,7 +159,6 @@ def _data(config):
     return build_experiment_data(config, model_config(config))
 
 
-@_reporting_config_errors
 def _pretrain(args) -> int:
     from peft_motion.training.experiment import pretrain
 
@@ -169,7 +168,6 @@ def _pretrain(args) -> int:
     return 0
 
 
-@_reporting_config_errors
 def _adapt(args) -> int:
     from dataclasses import replace
 
@@ -199,7 +197,6 @@ def _adapt(args) -> int:
     return 0
 
 
-@_reporting_config_errors
 def _evaluate(args) -> int:
     from peft_motion.data.cache import save_json
     from peft_motion.training.config import ConfigError
@@ -287,8 +284,8 @@ def run_label(checkpoint: Path) -> str:
     return folder.name
 
 
-@_reporting_config_errors
 def _visualize(args) -> int:
+    from peft_motion.training.config import ConfigError
     from peft_motion.training.experiment import resolve_checkpoint
     from peft_motion.training.protocol import plot_adaptation
 
@@ -297,9 +294,9 @@ def _visualize(args) -> int:
     if checkpoint.is_dir() and not any(
         (checkpoint / name).is_file() for name in ("config.json", "adapter_config.json")
     ):
-        raise SystemExit(f"peft-motion visualize: {checkpoint} is not a saved model or adapter folder")
+        raise ConfigError(f"{checkpoint} is not a saved model or adapter folder (no config.json)")
     if args.windows is not None and args.windows < 1:
-        raise SystemExit(f"peft-motion visualize: --windows must be >= 1, got {args.windows}")
+        raise ConfigError(f"--windows must be >= 1, got {args.windows}")
     out = args.out or _evaluation_path(config, checkpoint, args.split, folder="plots").with_suffix(".png")
     paths = plot_adaptation(
         config,
@@ -316,13 +313,14 @@ def _visualize(args) -> int:
     return 0
 
 
-@_reporting_config_errors
 def _benchmark(args) -> int:
     from peft_motion.training.protocol import run_benchmark
 
     config = _load(args)
     if args.seeds is not None:
         config.adapt.seeds = tuple(args.seeds)
+    if args.methods is not None:
+        config.adapt.methods = [config.method(name) for name in args.methods]
     result = run_benchmark(config, resume=args.resume)
     _print_benchmark(result)
     return 0
@@ -336,7 +334,6 @@ def _print_benchmark(result) -> None:
         print("Plots: " + ", ".join(str(p) for p in result.plots))
 
 
-@_reporting_config_errors
 def _demo(args) -> int:
     from peft_motion.training.protocol import run_benchmark
 

@@ -16,6 +16,7 @@ aside (seeded) and the rest as the pool the N_target training windows are taken 
 """
 
 import importlib
+import sys
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from peft_motion.errors import DataError
 from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
 
 
@@ -65,20 +67,26 @@ class ExperimentData:
         rule = self.config.data.n_target_rule
         return select_n_target(self.target_pool, n_target, rule=rule, seed=seed if rule == "random" else None)
 
-    def target_subset(self, n_target: int, seed: int):
-        return self.dataset(self.target_ids(n_target, seed))
+    def target_subset(self, n_target: int, seed: int, augment: bool = False):
+        return self.dataset(self.target_ids(n_target, seed), augment=augment)
 
 
 def ensure_synthetic_world(config: ExperimentConfig) -> Path:
-    """Generate the embedded synthetic world at the data root unless it is already there; returns its SDD root."""
+    """Generate the embedded synthetic world at the data root unless it is already there (saying so in one line on
+    stderr, so that a mistyped ``data.root`` is seen); returns its SDD root."""
     from peft_motion.data.synthetic import write_world
 
     root = config.data_root
     if not (root / "world.json").is_file():
+        seed = config.data.synthetic_seed or 0
         try:
-            write_world(root, seed=config.data.synthetic_seed or 0)
+            write_world(root, seed=seed)
         except FileExistsError as error:
             raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
+        print(
+            f"peft-motion: data.root {root} held no synthetic world: generated a new one there (seed {seed})",
+            file=sys.stderr,
+        )
     return root / "sdd"
 
 
@@ -151,19 +159,39 @@ def _ind_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: s
 
 
 def _check_sdd_mask_sizes(config: ExperimentConfig, root: Path, sources: dict[str, Path]) -> None:
-    """An SDD mask must have its reference image's size (the trajectories are in that image's pixels)."""
-    from PIL import Image
-
+    """An SDD mask must have its reference image's size (the trajectories are in that image's pixels). A video
+    without ``reference.jpg`` cannot be checked: an error, or with ``data.missing_scene_maps: skip`` a warning,
+    naming the videos and the skipped check."""
+    images = {scene_id: _sdd_scene_file(config, root, scene_id, "image") for scene_id in sources}
+    unchecked = sorted(scene_id for scene_id, image in images.items() if not image.is_file())
+    if unchecked:
+        message = (
+            f"{config.path}: no reference image for {unchecked} (expected {images[unchecked[0]]}): the check that "
+            "each mask has its reference image's size is skipped for them"
+        )
+        if config.data.missing_scene_maps == "error":
+            raise ConfigError(f"{message}; add the images, or set data.missing_scene_maps: skip to go on unchecked")
+        warnings.warn(f"{message} (data.missing_scene_maps: skip)", stacklevel=2)
     for scene_id, mask in sources.items():
-        image = _sdd_scene_file(config, root, scene_id, "image")
+        image = images[scene_id]
         if image.is_file():
-            with Image.open(image) as reference, Image.open(mask) as labels:
+            with _open_image(image) as reference, _open_image(mask) as labels:
                 if reference.size != labels.size:
                     raise ConfigError(
                         f"{config.path}: scene mask {mask} is {labels.size[0]}x{labels.size[1]} px but its reference "
                         f"image {image} is {reference.size[0]}x{reference.size[1]} (width x height): the mask does not "
                         "belong to this video"
                     )
+
+
+def _open_image(path: Path):
+    """``PIL.Image.open`` whose failure (not an image, unreadable) is a ``DataError`` naming the file."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        return Image.open(path)
+    except (UnidentifiedImageError, OSError) as error:
+        raise DataError(f"{path}: not a readable image ({type(error).__name__}: {error})") from None
 
 
 def _trajnet_scene_file(config: ExperimentConfig, root: Path, scene_id: str, kind: str) -> Path:
@@ -341,10 +369,15 @@ def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resi
     )
 
 
-def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentData:
+def build_experiment_data(
+    config: ExperimentConfig, model_config, target_split_seed: int | None = None
+) -> ExperimentData:
     """Load the windows and scene maps and cut the source/target splits; checks N_target fits.
 
-    Level 5 experiments get ``peft_motion.training.l5.L5ExperimentData`` (same attributes) instead.
+    The source split is seeded by ``data.split_seed``; the target's validation/test/pool split by
+    ``target_split_seed`` (one of ``data.split_seeds``) when given, else by ``data.split_seed`` too. Level 5
+    experiments get ``peft_motion.training.l5.L5ExperimentData`` (same attributes) instead; their route split is
+    fixed by the selections, so ``target_split_seed`` must be None.
     """
     from peft_motion.data.datasets import TrajectoryCollator
     from peft_motion.data.splits import random_split
@@ -352,6 +385,9 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     data = config.data
     if data.dataset == "l5":
         from peft_motion.training.l5 import build_l5_data
+
+        if target_split_seed is not None:
+            raise ConfigError(f"{config.path}: field 'data.split_seeds': Level 5 splits are set by the selections")
 
         return build_l5_data(config, model_config)
     root = _entry(config).root(config)
@@ -376,7 +412,8 @@ def build_experiment_data(config: ExperimentConfig, model_config) -> ExperimentD
     if len(target_ids):
         target_test = data.target_test if data.target_test is not None else 0.2
         try:
-            target = random_split(target_ids, val=data.target_val, test=target_test, seed=data.split_seed)
+            target_seed = data.split_seed if target_split_seed is None else target_split_seed
+            target = random_split(target_ids, val=data.target_val, test=target_test, seed=target_seed)
         except ValueError as error:
             raise ConfigError(f"{config.path}: fields 'data.target_val'/'data.target_test': {error}") from None
         check_n_target(config, len(target.train))
