@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError, DataFileNotFoundError
 from peft_motion.output import warn
 
+from ..errors import DataError, DataFileNotFoundError
 from .sdd import (
     SHORT_TERM,
     Windows,

@@ -6,6 +6,7 @@ calls the library and prints where the results went. The heavy imports happen wh
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 

@@ -18,9 +18,9 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from ...errors import DataFileNotFoundError, UnsafeFileError
 from peft_motion.output import warn
 
+from ...errors import DataFileNotFoundError, UnsafeFileError
 from .configuration_ynet import YNET_PRESETS, YNetConfig, YNetModConfig
 
 
