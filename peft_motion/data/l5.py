@@ -7,9 +7,9 @@ the next array, 10 Hz. The raster follows l5kit's ``BoxRasterizer`` / ``SemBoxRa
 ``set_origin_to_bottom=True``: the ego faces +x (right), its left is up, channels are
 ``[agents_t, agents_t-1, ..., ego_t, ego_t-1, ..., semantic R, G, B]``.
 
-Semantic channels: l5kit draws lanes and crosswalks from ``semantic_map.pb``, a protobuf whose schema ships only with
-l5kit. This module does not decode it; pass a ``semantic_renderer`` to fill the three channels, otherwise they are
-zeros and a warning says so (l5kit's own rasterizer paints an empty map white, i.e. ones).
+Semantic channels: l5kit draws lanes and crosswalks from ``semantic_map.pb``; pass a ``semantic_renderer`` to fill
+the three channels (``peft_motion.data.l5_map.SemanticRasterizer`` decodes the map and draws them as l5kit does, with
+the frame's traffic-light faces), otherwise they are zeros and a warning says so.
 """
 
 from __future__ import annotations
@@ -86,7 +86,8 @@ ROUTE_Y_THRESHOLD = -1350.0
 _CV2_SHIFT = 8
 
 SemanticRenderer = Callable[[np.ndarray, tuple[int, int]], np.ndarray]
-"""``renderer(raster_from_world (3, 3), (height, width)) -> (3, height, width)`` float32 in [0, 1]."""
+"""``renderer(raster_from_world (3, 3), (height, width)) -> (3, height, width)`` float32 in [0, 1]; a renderer with
+``uses_tl_faces = True`` also gets ``tl_faces=`` the current frame's ``traffic_light_faces`` rows."""
 
 
 class CheckedArray:
@@ -306,7 +307,7 @@ class L5RasterDataset(Dataset):
         if semantic and semantic_renderer is None:
             warnings.warn(
                 "L5RasterDataset: no semantic_renderer given, the 3 semantic channels are zeros "
-                "(semantic_map.pb needs l5kit's protobuf schema, which this package does not decode)",
+                "(peft_motion.data.l5_map.SemanticRasterizer draws semantic_map.pb)",
                 stacklevel=2,
             )
 
@@ -367,7 +368,12 @@ class L5RasterDataset(Dataset):
             image[slot] = draw_boxes(_transform(agent_corners, to_raster), self.raster_size)
             image[num_boxes + slot] = draw_boxes(_transform(ego_corners, to_raster), self.raster_size)
         if self.semantic and self.semantic_renderer is not None:
-            semantic = np.asarray(self.semantic_renderer(to_raster, (self.raster_size[1], self.raster_size[0])))
+            shape = (self.raster_size[1], self.raster_size[0])
+            if getattr(self.semantic_renderer, "uses_tl_faces", False):
+                faces = self.data.traffic_light_faces[slice(*frames[current]["traffic_light_faces_index_interval"])]
+                semantic = np.asarray(self.semantic_renderer(to_raster, shape, tl_faces=faces))
+            else:
+                semantic = np.asarray(self.semantic_renderer(to_raster, shape))
             expected = (3, self.raster_size[1], self.raster_size[0])
             if semantic.shape != expected:
                 raise ValueError(f"semantic_renderer returned shape {semantic.shape}, expected {expected}")
