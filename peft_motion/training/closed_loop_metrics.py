@@ -96,8 +96,8 @@ def aggregate_closed_loop(rows: Sequence[dict], validators: dict[str, float] | N
     names = [name for name in (*validators, "unroll") if name != "off_road" or any("off_road" in r for r in rows)]
     return {
         "scenes": len(rows),
-        "closed_loop_ade": float(np.mean([r["ade"] for r in rows])),
-        "closed_loop_fde": float(np.mean([r["fde"] for r in rows])),
+        "ade": float(np.mean([r["ade"] for r in rows])),
+        "fde": float(np.mean([r["fde"] for r in rows])),
         "failed_scenes": sum(bool(r["failed"]) for r in rows),
         **{f"failed_{name}": sum(name in r["failed"] for r in rows) for name in names},
     }

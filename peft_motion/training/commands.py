@@ -58,6 +58,14 @@ def add_training_commands(subparsers) -> None:
     evaluate.add_argument("--rounds", type=int, default=None, help="sampling rounds (default: evaluation.num_rounds)")
     evaluate.add_argument("--precision", choices=("fp32", "bf16", "auto"), default=None, help="override precision")
     evaluate.add_argument("--max-windows", type=int, default=None, help="evaluate the split's first N windows only")
+    evaluate.add_argument(
+        "--closed-loop",
+        action="store_true",
+        help="Level 5: unroll the planner over the test scenes (data.test.closed_loop settings) instead",
+    )
+    evaluate.add_argument("--start-frame", type=int, default=None, help="closed loop: scene-relative first frame")
+    evaluate.add_argument("--num-steps", type=int, default=None, help="closed loop: planner steps per scene")
+    evaluate.add_argument("--max-scenes", type=int, default=None, help="closed loop: the first N test scenes only")
     evaluate.set_defaults(handler=_evaluate)
 
     visualize = subparsers.add_parser(
@@ -207,6 +215,8 @@ def _evaluate(args) -> int:
     from peft_motion.training.experiment import evaluate, evaluation_trainer, load_model, with_ttst
 
     config = _load(args)
+    if args.closed_loop:
+        return _evaluate_closed_loop(args, config)
     if args.precision:
         config.precision = args.precision
     if args.rounds is not None:
@@ -252,6 +262,31 @@ def _evaluate(args) -> int:
     save_json(out, record)
     print(json.dumps(record, indent=2))
     print(f"Results: {out}")
+    return 0
+
+
+def _evaluate_closed_loop(args, config) -> int:
+    """``evaluate --closed-loop``: the aggregate and per-scene rows as JSON, the table as Markdown beside it."""
+    from peft_motion.data.cache import save_json
+    from peft_motion.training.closed_loop_metrics import aggregate_closed_loop, closed_loop_table
+    from peft_motion.training.config import ConfigError
+    from peft_motion.training.experiment import load_model
+    from peft_motion.training.l5 import closed_loop_settings
+
+    if config.data.dataset != "l5":
+        raise ConfigError(f"{args.config}: --closed-loop is a Level 5 evaluation (data.dataset: l5)")
+    model = load_model(config, args.checkpoint)
+    data = _data(config)
+    overrides = {"start_frame": args.start_frame, "num_steps": args.num_steps, "max_scenes": args.max_scenes}
+    data.closed_loop = closed_loop_settings(data.closed_loop, {k: v for k, v in overrides.items() if v is not None})
+    rows = data.closed_loop_rows(model)
+    out = args.out or _evaluation_path(config, args.checkpoint, "closed_loop")
+    record = {"checkpoint": str(args.checkpoint), "settings": data.closed_loop, **aggregate_closed_loop(rows)}
+    save_json(out, {**record, "scenes_table": rows})
+    table = out.with_suffix(".md")
+    table.write_text(closed_loop_table(rows) + "\n")
+    print(json.dumps(record, indent=2))
+    print(f"Results: {out}\nTable: {table}")
     return 0
 
 

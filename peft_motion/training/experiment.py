@@ -338,6 +338,8 @@ def adapt(
         selection_window=method.selection_window or config.adapt.selection_window,
     )
     metrics, per_window = evaluate_windows(trainer, data.target_test, config.evaluation.num_rounds)
+    if hasattr(data, "closed_loop_metrics"):  # Level 5 with data.test.closed_loop (peft_motion.training.l5)
+        metrics.update(data.closed_loop_metrics(trainer.model))
     selected_step, selected_epoch = _selected(trainer)
     model_dir = run_dir / "model"
     trainer.save_model(str(model_dir))
@@ -383,6 +385,8 @@ def generalization_error(
     trainer = evaluation_trainer(model, config, data.collator, work_dir, seed=seed)
     rounds = config.evaluation.num_rounds
     metrics, per_window = evaluate_windows(trainer, getattr(data, split), rounds)
+    if split == "target_test" and hasattr(data, "closed_loop_metrics"):  # Level 5 closed loop, as in adapt()
+        metrics.update(data.closed_loop_metrics(model))
     result = {"metrics": metrics, "per_window": per_window, "total": sum(p.numel() for p in model.parameters())}
     if split == "target_test" and data.target_val is not None and len(data.target_val):
         goals_only = config.evaluation.val_metric == "fde"

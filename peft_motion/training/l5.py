@@ -1,17 +1,21 @@
-"""The Level 5 planning setup of the protocol: route-split raster datasets for ``ViTPlanner`` and open-loop metrics.
+"""The Level 5 planning setup of the protocol: route-split raster datasets for ``ViTPlanner``, open- and closed-loop metrics.
 
 The paper pretrains the ViT planner on the scenes of the majority route (``"upper"``) and adapts it to the unseen
 route (``"lower"``, ``peft_motion.data.l5.scene_route_labels``). A ``data`` section with ``dataset: l5`` names
 zarrs under ``data.root`` in four selections, each a mapping of ``zarr`` (path relative to the root), ``route``
-(``upper`` / ``lower`` / omitted), ``scenes`` (``[start, end)`` scene indices), ``step`` (every ``step``-th frame)
-and ``ratio`` (first ``ratio`` of the frames, the authors' ``--ratio``): ``source`` (pretraining, split by
+(``upper`` / ``lower`` / omitted), ``scenes`` (``[start, end)`` scene indices), ``frames`` (``[first, last)``
+scene-relative frames kept), ``step`` (every ``step``-th frame) and ``ratio`` (first ``ratio`` of the frames, the
+authors' ``--ratio``): ``source`` (pretraining, split by
 ``source_split``), ``target`` (the adaptation pool), ``validation`` and ``test``. The N_target training samples are
 the first N of the pool (the authors' rule: a contiguous block of the lower scenes' frames, every ``step``-th), or a
-seeded subset with ``n_target_rule: random``. ``data.raster`` passes raster options to ``L5RasterDataset``.
+seeded subset with ``n_target_rule: random``. ``data.raster`` passes raster options to ``L5RasterDataset``;
+its ``semantic_map`` and ``dataset_meta`` (paths relative to ``data.root``, l5kit's ``semantic_map_key`` and
+``dataset_meta_key``) draw the semantic channels with ``peft_motion.data.l5_map.SemanticRasterizer``.
 
-Evaluation is open loop: ADE / FDE in metres of the predicted positions against the logged future, over the
-available steps (``target_availabilities``). The paper's closed-loop simulation (l5kit's ``ClosedLoopSimulator``)
-is not available here, so numbers are not comparable with the paper's table.
+Evaluation is open loop (ADE / FDE in metres of the predicted positions against the logged future, over the
+available steps, ``target_availabilities``) and, when the ``test`` selection has a ``closed_loop`` mapping
+(``start_frame``, ``num_steps``, ``batch_size``, ``max_scenes``), also closed loop over the test scenes
+(``peft_motion.training.closed_loop``): `L5ExperimentData.closed_loop_metrics` adds its aggregate to a run's metrics.
 """
 
 from __future__ import annotations
@@ -32,13 +36,16 @@ __all__ = [
     "L5ExperimentData",
     "PlannerSamples",
     "build_l5_data",
+    "closed_loop_settings",
     "collate_planner",
     "open_loop_errors",
 ]
 
 PLANNER_BATCH_KEYS = ("image", "target_positions", "target_yaws", "target_availabilities", "sample_id")
-_SELECTION_KEYS = {"zarr", "route", "scenes", "step", "ratio"}
+_SELECTION_KEYS = {"zarr", "route", "scenes", "frames", "step", "ratio", "closed_loop"}
 _RASTER_KEYS = {"history_num_frames", "raster_size", "pixel_size", "ego_center", "filter_agents_threshold", "semantic"}
+_MAP_KEYS = {"semantic_map", "dataset_meta"}
+_CLOSED_LOOP_KEYS = {"start_frame": 0, "num_steps": None, "batch_size": 8, "max_scenes": None}
 
 
 def open_loop_errors(positions: torch.Tensor, targets: torch.Tensor, availabilities: torch.Tensor):
@@ -102,6 +109,34 @@ class L5ExperimentData:
     target_val: Dataset
     target_test: Dataset
     collator: object = collate_planner
+    test_rasters: object = None
+    closed_loop: dict | None = None
+
+    def closed_loop_scenes(self) -> np.ndarray:
+        """The test selection's scenes (route and ``scenes`` applied), at most ``closed_loop.max_scenes``."""
+        scenes = np.unique(self.test_rasters.scene_index)
+        limit = (self.closed_loop or {}).get("max_scenes")
+        return scenes[:limit] if limit else scenes
+
+    def closed_loop_rows(self, model) -> list[dict]:
+        """Per-scene closed-loop rows (``closed_loop_metrics.scene_metrics``) of ``model`` on the test scenes."""
+        from peft_motion.training.closed_loop import closed_loop_unroll
+        from peft_motion.training.closed_loop_metrics import scene_metrics
+
+        if self.closed_loop is None:
+            raise ConfigError(f"{self.config.path}: data.test has no 'closed_loop' mapping; closed loop is off")
+        options = {k: v for k, v in self.closed_loop.items() if k != "max_scenes"}
+        rollouts = closed_loop_unroll(model, self.test_rasters, self.closed_loop_scenes(), **options)
+        return [scene_metrics(rollout) for rollout in rollouts]
+
+    def closed_loop_metrics(self, model) -> dict[str, float]:
+        """``closed_loop_ade``, ``closed_loop_fde``, ``closed_loop_scenes`` and the ``closed_loop_failed_*`` counts
+        (``aggregate_closed_loop``) of ``model`` on the test scenes; ``{}`` when closed loop is off."""
+        from peft_motion.training.closed_loop_metrics import aggregate_closed_loop
+
+        if self.closed_loop is None:
+            return {}
+        return {f"closed_loop_{k}": v for k, v in aggregate_closed_loop(self.closed_loop_rows(model)).items()}
 
     def target_ids(self, n_target: int, seed: int) -> np.ndarray:
         from peft_motion.data.splits import select_n_target
@@ -115,7 +150,57 @@ class L5ExperimentData:
         return PlannerSamples(self.target_rasters, self.target_ids(n_target, seed))
 
 
-def _rasters(config: ExperimentConfig, name: str, future_num_frames: int):
+def _semantic_renderer(config: ExperimentConfig):
+    """The ``SemanticRasterizer`` of ``data.raster.semantic_map`` / ``dataset_meta``, or ``None`` without them."""
+    raster = config.data.raster
+    where = f"{config.path}: field 'data.raster'"
+    given = {key: raster[key] for key in _MAP_KEYS if raster.get(key)}
+    if given and len(given) != len(_MAP_KEYS):
+        raise ConfigError(f"{where}: semantic_map and dataset_meta go together (got only {sorted(given)})")
+    if not raster.get("semantic", True):
+        return None
+    missing = "no semantic_map / dataset_meta" if not given else None
+    if given and not (config.data_root / given["semantic_map"]).is_file():
+        missing = f"semantic map {config.data_root / given['semantic_map']} not found"
+    if missing:
+        warnings.warn(f"{config.path}: data.raster: {missing}; the 3 semantic channels are zeros", stacklevel=3)
+        return None
+    from peft_motion.data.l5_map import SemanticRasterizer, load_semantic_map
+
+    try:
+        semantic_map = load_semantic_map(
+            config.data_root / given["semantic_map"], config.data_root / given["dataset_meta"]
+        )
+    except (FileNotFoundError, ValueError) as error:
+        raise ConfigError(f"{where}: {error}") from None
+    return SemanticRasterizer(semantic_map, pixel_size=float(raster.get("pixel_size", 0.5)))
+
+
+def closed_loop_settings(settings: dict | None, overrides: dict | None = None, where: str = "closed loop") -> dict:
+    """``data.test.closed_loop`` with ``overrides`` applied over the defaults (``start_frame`` 0, ``num_steps``
+    to the scene's end, ``batch_size`` 8, all scenes); unknown keys or non-integer values are a ``ConfigError``."""
+    merged = {**_CLOSED_LOOP_KEYS, **(settings or {}), **(overrides or {})}
+    if set(merged) - set(_CLOSED_LOOP_KEYS):
+        raise ConfigError(f"{where}: unknown keys {sorted(set(merged) - set(_CLOSED_LOOP_KEYS))}; "
+                          f"valid: {sorted(_CLOSED_LOOP_KEYS)}")  # fmt: skip
+    for key, value in merged.items():
+        low = 0 if key == "start_frame" else 1
+        if not (value is None and key in ("num_steps", "max_scenes")) and (type(value) is not int or value < low):
+            raise ConfigError(f"{where}: {key} must be an integer >= {low}, got {value!r}")
+    return merged
+
+
+def _closed_loop_options(config: ExperimentConfig) -> dict | None:
+    options = (config.data.test or {}).get("closed_loop")
+    if options is None:
+        return None
+    where = f"{config.path}: field 'data.test.closed_loop'"
+    if not isinstance(options, dict):
+        raise ConfigError(f"{where}: expected a mapping with keys from {sorted(_CLOSED_LOOP_KEYS)}, got {options!r}")
+    return closed_loop_settings(options, where=where)
+
+
+def _rasters(config: ExperimentConfig, name: str, future_num_frames: int, renderer=None):
     """The ``L5RasterDataset`` of selection ``data.<name>`` and the indices of its items with a logged future."""
     from peft_motion.data.l5 import L5RasterDataset
 
@@ -126,10 +211,13 @@ def _rasters(config: ExperimentConfig, name: str, future_num_frames: int):
     unknown = sorted(set(selection) - _SELECTION_KEYS)
     if unknown or "zarr" not in selection:
         raise ConfigError(f"{where}: expected keys {sorted(_SELECTION_KEYS)} with 'zarr', got {sorted(selection)}")
-    raster = dict(config.data.raster)
+    if "closed_loop" in selection and name != "test":
+        raise ConfigError(f"{where}: 'closed_loop' belongs to data.test (the scenes evaluated closed loop)")
+    raster = {key: value for key, value in config.data.raster.items() if key not in _MAP_KEYS}
     unknown = sorted(set(raster) - _RASTER_KEYS)
     if unknown:
-        raise ConfigError(f"{config.path}: field 'data.raster': unknown keys {unknown}; valid: {sorted(_RASTER_KEYS)}")
+        valid = sorted(_RASTER_KEYS | _MAP_KEYS)
+        raise ConfigError(f"{config.path}: field 'data.raster': unknown keys {unknown}; valid: {valid}")
     zarr_path = config.data_root / selection["zarr"]
     scenes = selection.get("scenes")
     try:
@@ -147,15 +235,28 @@ def _rasters(config: ExperimentConfig, name: str, future_num_frames: int):
                 route=selection.get("route"),
                 ratio=float(selection.get("ratio", 1.0)),
                 scene_indices=scenes,
+                semantic_renderer=renderer,
                 **raster,
             )
     except (FileNotFoundError, ValueError, IndexError, TypeError) as error:
         raise ConfigError(f"{where}: {error}") from None
-    scene_ends = rasters.data.frame_intervals()[rasters.scene_index, 1]
-    with_future = np.flatnonzero(rasters.frame_index + 1 < scene_ends)
+    scene_starts, scene_ends = rasters.data.frame_intervals()[rasters.scene_index].T
+    keep = rasters.frame_index + 1 < scene_ends
+    if "frames" in selection:
+        first, last = _frame_range(where, selection["frames"])
+        keep &= (rasters.frame_index - scene_starts >= first) & (rasters.frame_index - scene_starts < last)
+    with_future = np.flatnonzero(keep)
     if not len(with_future):
         raise ConfigError(f"{where}: no frames with a logged future in {zarr_path} for {selection}")
     return rasters, with_future
+
+
+def _frame_range(where: str, frames) -> tuple[int, int]:
+    if not (isinstance(frames, (list, tuple)) and len(frames) == 2 and all(type(f) is int for f in frames)):
+        raise ConfigError(f"{where}: 'frames' must be [first, last) scene-relative frame indices, got {frames!r}")
+    if not 0 <= frames[0] < frames[1]:
+        raise ConfigError(f"{where}: 'frames' [{frames[0]}, {frames[1]}) is empty or negative")
+    return frames[0], frames[1]
 
 
 def _shared_frames(first: tuple, second: tuple) -> int:
@@ -171,7 +272,9 @@ def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
     from peft_motion.data.splits import random_split
 
     steps = planner_config.future_num_frames
-    source_rasters, source_ids = _rasters(config, "source", steps)
+    renderer = _semantic_renderer(config)
+    closed_loop = _closed_loop_options(config)
+    source_rasters, source_ids = _rasters(config, "source", steps, renderer)
     expected = (planner_config.in_channels, planner_config.image_size, planner_config.image_size)
     got = (source_rasters.num_channels, source_rasters.raster_size[1], source_rasters.raster_size[0])
     if got != expected:
@@ -179,7 +282,7 @@ def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
             f"{config.path}: data.raster gives rasters of {got} (channels, height, width) but the model expects "
             f"{expected}; set model.overrides.in_channels / image_size or data.raster"
         )
-    selections = {name: _rasters(config, name, steps) for name in ("target", "validation", "test")}
+    selections = {name: _rasters(config, name, steps, renderer) for name in ("target", "validation", "test")}
     selections["source"] = source_rasters, source_ids
     for name in ("source", "target"):
         for held_out in ("validation", "test"):
@@ -208,4 +311,6 @@ def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
         target_pool=target_ids,
         target_val=PlannerSamples(val_rasters, val_ids),
         target_test=PlannerSamples(test_rasters, test_ids),
+        test_rasters=test_rasters,
+        closed_loop=closed_loop,
     )
