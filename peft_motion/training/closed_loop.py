@@ -234,6 +234,8 @@ def closed_loop_unroll(
     _check_channels(planner, rasters)
     intervals = rasters.data.frame_intervals()
     scenes = list(range(len(intervals))) if scene_indices is None else [int(s) for s in scene_indices]
+    if len(set(scenes)) != len(scenes):
+        raise ValueError(f"{rasters.data.path}: scene_indices repeat a scene ({scenes}); each scene unrolls once")
     for scene in scenes:
         if not 0 <= scene < len(intervals):
             raise IndexError(f"{rasters.data.path}: scene {scene} not in [0, {len(intervals)})")

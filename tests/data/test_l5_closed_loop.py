@@ -152,6 +152,8 @@ def test_bad_input_names_scene_and_frame(tmp_path):
         closed_loop_unroll(replay, rasters, start_frame=9)
     with pytest.raises(IndexError, match="scene 5 not in"):
         closed_loop_unroll(replay, rasters, scene_indices=[5])
+    with pytest.raises(ValueError, match=r"repeat a scene \(\[1, 1\]\)"):
+        closed_loop_unroll(replay, rasters, scene_indices=[1, 1])
 
     def nan_at_frame_3(batch):
         positions, yaws = replay(batch)
