@@ -82,6 +82,12 @@ def add_training_commands(subparsers) -> None:
     )
     visualize.add_argument("--seed", type=int, default=1, help="seed of the goal sampling")
     visualize.add_argument(
+        "--attention",
+        choices=("ego", "cls"),
+        default=None,
+        help="Level 5: the last ViT block's attention from the ego's patch (or CLS) over the raster, base vs model",
+    )
+    visualize.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -313,6 +319,8 @@ def _visualize(args) -> int:
         raise SystemExit(f"peft-motion visualize: {args.checkpoint} is not a saved model or adapter folder")
     if args.windows is not None and args.windows < 1:
         raise SystemExit(f"peft-motion visualize: --windows must be >= 1, got {args.windows}")
+    if args.attention:
+        return _visualize_attention(args, config)
     out = args.out or _evaluation_path(config, args.checkpoint, args.split, folder="plots").with_suffix(".png")
     paths = plot_adaptation(
         config,
@@ -325,6 +333,40 @@ def _visualize(args) -> int:
         split=args.split,
         count=args.windows,
     )
+    print("Plots: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _visualize_attention(args, config) -> int:
+    """``visualize --attention``: per sample of the split, the base's and the model's map side by side (PNG)."""
+    import matplotlib.pyplot as plt
+
+    from peft_motion.models.vit_attention import ego_pixel, last_block_attention, plot_attention
+    from peft_motion.training.experiment import load_model, pretrained_checkpoint
+
+    if config.data.dataset != "l5":
+        raise SystemExit(
+            f"peft-motion visualize: --attention is for the Level 5 ViT planner, not {config.data.dataset}"
+        )
+    data = _data(config)
+    dataset = getattr(data, args.split)
+    models = {"base": load_model(config, args.base or pretrained_checkpoint(config))}
+    models[args.checkpoint.name if args.checkpoint.name != "model" else args.checkpoint.parent.name] = load_model(
+        config, args.checkpoint
+    )
+    raster = dataset.rasters
+    query = "cls" if args.attention == "cls" else ego_pixel(raster.raster_size, raster.ego_center)
+    out = args.out or _evaluation_path(config, args.checkpoint, f"{args.split}_attention", "plots").with_suffix(".png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for index in range(min(args.windows or 1, len(dataset))):
+        image = dataset[index]["image"]
+        maps = {label: last_block_attention(model, image[None], query)[0] for label, model in models.items()}
+        figure = plot_attention(image, maps, ego_pixel(raster.raster_size, raster.ego_center))
+        path = out if index == 0 else out.with_name(f"{out.stem}_{index}{out.suffix}")
+        figure.savefig(path, dpi=100)
+        plt.close(figure)
+        paths.append(path)
     print("Plots: " + ", ".join(str(p) for p in paths))
     return 0
 

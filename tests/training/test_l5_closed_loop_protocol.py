@@ -138,3 +138,14 @@ def test_benchmark_runs_record_closed_loop_metrics(l5_root, tmp_path):
     assert sorted(records) == ["generalization/n0/seed1", "head/n4/seed1"]
     for record in records.values():
         assert record["metrics"]["closed_loop_scenes"] == 2 and record["metrics"]["closed_loop_ade"] > 0
+
+
+def test_visualize_attention_writes_base_and_model_panels(l5_root, tmp_path, capsys):
+    path = _config(tmp_path, l5_root)
+    _tiny_planner().save_pretrained(tmp_path / "base")
+    _tiny_planner().save_pretrained(tmp_path / "adapted")
+    out = tmp_path / "attention.png"
+    args = ["visualize", str(path), "--checkpoint", str(tmp_path / "adapted"), "--base", str(tmp_path / "base")]
+    assert main([*args, "--attention", "ego", "--windows", "2", "--out", str(out)]) == 0
+    assert out.stat().st_size > 1000 and (tmp_path / "attention_1.png").stat().st_size > 1000
+    assert f"Plots: {out}" in capsys.readouterr().out
