@@ -6,12 +6,15 @@
 # one-cycle schedule, batch 64, Adam: FT 1e-4, final layer 3e-4, LayerNorm (+ head) 1e-4, MoSA rank 8 on q and v
 # (+ all biases) 3e-3. Validation on lower scenes 1000-1999 of validate.zarr, test on lower scenes 0-999.
 #
-# NOT the paper's metric: the authors evaluate closed loop (l5kit's ClosedLoopSimulator, ego unrolled over the
-# whole scene). That simulator is not available here; evaluation is open loop: ADE / FDE in metres of the 12
-# predicted positions against the logged future over the available steps (reported as min_ade_1 / min_fde_1,
-# K = 1). Semantic channels are zeros (semantic_map.pb is not decoded here; see peft_motion.data.l5).
+# Evaluation: closed loop as the authors (l5kit's ClosedLoopSimulator / ClosedLoopEvaluator semantics, re-done in
+# peft_motion.training.closed_loop): the ego is driven by the planner through each whole test scene while the
+# other agents replay the log; closed_loop_ade / _fde (metres, per-frame L2 to the logged ego) and the counts of
+# scenes failing l5kit's default validators (displacement 30 m, distance to the reference trajectory 4 m, front /
+# rear / side collisions, off-road with the map) go into each run's metrics beside the open-loop ADE / FDE of the
+# 12 predicted positions (min_ade_1 / min_fde_1, K = 1). Not run here: the full dataset is not in ../shared.
 #
-# data.root holds the l5kit dataset's scenes folder: train.zarr and validate.zarr (zarr v2, format 2).
+# data.root holds the l5kit dataset's scenes folder: train.zarr and validate.zarr (zarr v2, format 2); the
+# semantic map and meta.json are beside it (l5kit's semantic_map/semantic_map.pb and meta.json keys).
 name: l5_route_transfer
 output_dir: runs/l5_route_transfer
 data:
@@ -20,8 +23,15 @@ data:
   source: {zarr: train.zarr, route: upper, step: 5}
   target: {zarr: train.zarr, route: lower, step: 5}
   validation: {zarr: validate.zarr, route: lower, scenes: [1000, 2000], step: 5}
-  test: {zarr: validate.zarr, route: lower, scenes: [0, 1000], step: 5}
-  raster: {history_num_frames: 0, raster_size: [224, 224], pixel_size: 0.5, ego_center: [0.25, 0.5], semantic: true}
+  test: {zarr: validate.zarr, route: lower, scenes: [0, 1000], step: 5, closed_loop: {start_frame: 0, batch_size: 16}}
+  raster:
+    history_num_frames: 0
+    raster_size: [224, 224]
+    pixel_size: 0.5
+    ego_center: [0.25, 0.5]
+    semantic: true
+    semantic_map: ../semantic_map/semantic_map.pb
+    dataset_meta: ../meta.json
   source_split: [0.99, 0.01, 0.0]
   n_target_rule: first
 model:

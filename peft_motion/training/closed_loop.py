@@ -25,7 +25,7 @@ import torch
 from peft_motion.data.l5 import EGO_EXTENT, L5RasterDataset, rotation_yaw
 
 
-__all__ = ["COLLISION_TYPES", "SceneRollout", "closed_loop_unroll", "detect_collision"]
+__all__ = ["COLLISION_TYPES", "SceneRollout", "closed_loop_unroll", "detect_collision", "raster_shapes"]
 
 # l5kit CollisionType: FRONT = 0, REAR = 1, SIDE = 2 (left and right sides both count as SIDE); -1 here is none.
 COLLISION_TYPES = ("front", "rear", "side")
@@ -183,12 +183,17 @@ def _policy(planner) -> Callable[[dict], tuple[torch.Tensor, torch.Tensor]]:
     return planner
 
 
+def raster_shapes(planner_config, rasters: L5RasterDataset) -> tuple[tuple, tuple]:
+    """(channels, height, width) the planner config expects and the one ``rasters`` draws."""
+    expected = (planner_config.in_channels, planner_config.image_size, planner_config.image_size)
+    return expected, (rasters.num_channels, rasters.raster_size[1], rasters.raster_size[0])
+
+
 def _check_channels(planner, rasters: L5RasterDataset) -> None:
     config = getattr(getattr(planner, "get_base_model", lambda: planner)(), "config", None)
     if config is None or not hasattr(config, "in_channels"):
         return
-    expected = (config.in_channels, config.image_size, config.image_size)
-    drawn = (rasters.num_channels, rasters.raster_size[1], rasters.raster_size[0])
+    expected, drawn = raster_shapes(config, rasters)
     if expected != drawn:
         raise ValueError(
             f"closed loop: the planner expects rasters of {expected} (channels, height, width) but the rasterizer "

@@ -275,8 +275,9 @@ def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
     renderer = _semantic_renderer(config)
     closed_loop = _closed_loop_options(config)
     source_rasters, source_ids = _rasters(config, "source", steps, renderer)
-    expected = (planner_config.in_channels, planner_config.image_size, planner_config.image_size)
-    got = (source_rasters.num_channels, source_rasters.raster_size[1], source_rasters.raster_size[0])
+    from peft_motion.training.closed_loop import raster_shapes
+
+    expected, got = raster_shapes(planner_config, source_rasters)
     if got != expected:
         raise ConfigError(
             f"{config.path}: data.raster gives rasters of {got} (channels, height, width) but the model expects "
