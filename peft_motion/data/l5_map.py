@@ -250,8 +250,8 @@ def load_semantic_map(
 ) -> SemanticMap:
     """Decode ``semantic_map.pb`` into world coordinates (``world_to_ecef`` a 4x4 or a ``meta.json`` path).
 
-    Lanes need both boundaries with at least two vertices; crosswalks are l5kit's ``is_crosswalk`` elements
-    (a ``pedestrian_crosswalk`` with points). With ``check_frame``, an element off the world frame's ground by
+    Lanes need both boundaries with at least one vertex (as l5kit's ``MapAPI.get_bounds``); crosswalks are
+    l5kit's ``is_crosswalk`` elements (a ``pedestrian_crosswalk`` with points). With ``check_frame``, an element off the world frame's ground by
     more than ``MAP_HEIGHT_TOLERANCE_M``, or farther than ``MAP_MAX_DISTANCE_M`` from the world origin, raises
     `MapFrameError` naming the file and the element.
     """
@@ -279,10 +279,10 @@ def load_semantic_map(
                 )
                 for b in (lane.left_boundary, lane.right_boundary)
             )
-            if len(left) < 2 or len(right) < 2:
+            if not len(left) or not len(right):
                 raise ValueError(
                     f"{map_path}: lane {element_id!r} has boundaries of {len(left)} and {len(right)} vertices; "
-                    "at least 2 each expected"
+                    "at least 1 each expected"
                 )
             if check_frame:
                 _check_frame(map_path, element_id, np.vstack([left, right]))

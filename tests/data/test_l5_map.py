@@ -111,6 +111,9 @@ def test_bad_files_name_themselves(tmp_path):
     garbage.write_bytes(b"\x12\xff\xff")
     with pytest.raises(ValueError, match="garbage.pb: not a road_network.proto MapFragment"):
         load_semantic_map(garbage, np.eye(4))
+    no_boundary = write_semantic_map(tmp_path / "lane.pb", ORIGIN, lanes=[(LANE[0], np.zeros((0, 2)))])
+    with pytest.raises(ValueError, match=r"lane.pb: lane 'lane0' has boundaries of 3 and 0 vertices"):
+        load_semantic_map(no_boundary, world_to_ecef_at(*ORIGIN))
     meta = tmp_path / "meta.json"
     meta.write_text('{"ecef_to_aerial": []}')
     with pytest.raises(ValueError, match="meta.json: cannot read 'world_to_ecef'"):
