@@ -5,7 +5,7 @@ input tokens, and recomputes that layer's softmax attention ``softmax(q k^T * sc
 own ``qkv`` (so adapters on q / v, such as MoSA's, are part of it), ``q_norm`` and ``k_norm``. The row of the
 query token (the CLS token, or the patch under the ego's pixel) over the patch tokens, averaged over heads, is the
 map (patch grid, rows sum to 1 with the prefix tokens). `plot_attention` overlays maps (e.g. before and after
-adaptation) on the raster with the ego's patch outlined, the paper's attention figure.
+adaptation) on the raster, boxes on top, with the ego's patch outlined: the paper's attention figure.
 """
 
 from __future__ import annotations
@@ -70,33 +70,49 @@ def last_block_attention(planner, image: Tensor, query: str | tuple[float, float
     return weights[:, :, 0, prefix:].mean(dim=1).reshape(batch, grid_h, grid_w).float()
 
 
+AGENT_RGB, EGO_RGB = (0.1, 0.3, 1.0), (0.0, 0.8, 0.0)
+
+
+def _box_channels(image: np.ndarray) -> int:
+    return image.shape[0] - 3 if image.shape[0] % 2 else image.shape[0]  # an odd C has the 3 semantic channels
+
+
 def raster_rgb(image: Tensor | np.ndarray) -> np.ndarray:
-    """(H, W, 3) picture of an L5 (C, H, W) raster: the semantic RGB channels (an odd C has them) or white, with
-    the current agents (blue) and ego (green) boxes drawn over them."""
+    """(H, W, 3) picture of an L5 (C, H, W) raster: the semantic RGB channels, or white where the raster has none
+    or they are all zero (no map), with the current agents (blue) and ego (green) boxes drawn over them."""
     image = np.asarray(image, dtype=np.float32)
-    channels = image.shape[0]
-    boxes = channels - 3 if channels % 2 else channels
-    picture = (
-        image[boxes : boxes + 3].transpose(1, 2, 0).copy() if boxes < channels else np.ones((*image.shape[1:], 3))
-    )
-    agents, ego = image[0], image[boxes // 2]
-    picture[agents > 0.5] = (0.1, 0.3, 1.0)
-    picture[ego > 0.5] = (0.0, 0.8, 0.0)
+    boxes = _box_channels(image)
+    semantic = image[boxes : boxes + 3]
+    picture = semantic.transpose(1, 2, 0).copy() if semantic.any() else np.ones((*image.shape[1:], 3))
+    picture[image[0] > 0.5] = AGENT_RGB
+    picture[image[boxes // 2] > 0.5] = EGO_RGB
     return np.clip(picture, 0, 1)
 
 
+def _boxes_layer(image: np.ndarray) -> np.ndarray:
+    """(H, W, 4) RGBA: the current agent and ego boxes opaque, transparent elsewhere (drawn above the map)."""
+    boxes = _box_channels(image)
+    layer = np.zeros((*image.shape[1:], 4), dtype=np.float32)
+    layer[image[0] > 0.5] = (*AGENT_RGB, 1.0)
+    layer[image[boxes // 2] > 0.5] = (*EGO_RGB, 1.0)
+    return layer
+
+
 def plot_attention(image, maps: dict[str, Tensor | np.ndarray], ego_xy: tuple[float, float], patch: int = 16):
-    """One panel per map: the raster with the map (upsampled to pixels) over it and the ego's patch outlined."""
+    """One panel per map: the raster, the map (upsampled to pixels, normalised to its maximum) over it, the agent
+    and ego boxes on top and the ego's patch outlined."""
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
-    picture = raster_rgb(image)
+    image = np.asarray(image, dtype=np.float32)
+    picture, boxes = raster_rgb(image), _boxes_layer(image)
     figure, axes = plt.subplots(1, len(maps), figsize=(4 * len(maps), 4), squeeze=False)
     for axis, (label, attention) in zip(axes[0], maps.items()):
         attention = np.asarray(attention, dtype=np.float32)
         upsampled = np.kron(attention / max(attention.max(), 1e-12), np.ones((patch, patch)))
         axis.imshow(picture)
         axis.imshow(upsampled, cmap="magma", alpha=0.55, extent=(0, upsampled.shape[1], upsampled.shape[0], 0))
+        axis.imshow(boxes)
         column, row = (int(v) // patch * patch for v in ego_xy)
         axis.add_patch(Rectangle((column, row), patch, patch, fill=False, edgecolor="lime", linewidth=2))
         axis.set_title(label)

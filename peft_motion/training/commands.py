@@ -351,9 +351,9 @@ def _visualize_attention(args, config) -> int:
     data = _data(config)
     dataset = getattr(data, args.split)
     models = {"base": load_model(config, args.base or pretrained_checkpoint(config))}
-    models[args.checkpoint.name if args.checkpoint.name != "model" else args.checkpoint.parent.name] = load_model(
-        config, args.checkpoint
-    )
+    parts = args.checkpoint.parts
+    label = "/".join(parts[-4:-1]) if args.checkpoint.name == "model" else args.checkpoint.name  # method/nN/seedS
+    models[label] = load_model(config, args.checkpoint)
     raster = dataset.rasters
     query = "cls" if args.attention == "cls" else ego_pixel(raster.raster_size, raster.ego_center)
     out = args.out or _evaluation_path(config, args.checkpoint, f"{args.split}_attention", "plots").with_suffix(".png")

@@ -86,9 +86,14 @@ def test_figure_overlays_each_map_and_outlines_the_ego(planner, image, tmp_path)
     raster[1, 108:116, 52:60] = 1.0  # the ego box (history 0: channels agents, ego, R, G, B)
     picture = raster_rgb(raster)
     assert picture.shape == (224, 224, 3) and picture[112, 56].tolist() == pytest.approx([0.0, 0.8, 0.0])
+    assert picture[112, 45].tolist() == [0.5] * 3 and raster_rgb(raster[:2])[0, 0].tolist() == [1.0] * 3
+    no_map = raster.clone()
+    no_map[2:] = 0  # zero semantic channels: white, as l5kit's empty map
+    assert raster_rgb(no_map)[112, 45].tolist() == [1.0] * 3
     maps = {"base": last_block_attention(planner, image[:1])[0], "MoSA": torch.rand(14, 14)}
     figure = plot_attention(raster, maps, ego_pixel())
     assert [axis.get_title() for axis in figure.axes] == ["base", "MoSA"]
+    assert len(figure.axes[0].images) == 3  # raster, attention, boxes on top
     outline = figure.axes[0].patches[0]
     assert (outline.get_x(), outline.get_y(), outline.get_width()) == (48, 112, 16)
     figure.savefig(tmp_path / "attention.png")
