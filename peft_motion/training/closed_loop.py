@@ -169,15 +169,19 @@ def _check_extents(scene: int, frames: np.ndarray, agents: np.ndarray, agent_sta
         )
 
 
-def _policy(planner) -> Callable[[dict], tuple[torch.Tensor, torch.Tensor]]:
-    """``batch -> (positions (B, T, 2), yaws (B, T, 1))``: a planner module (``planner(image=...)``) or a callable."""
+def _policy(planner, precision: str | None) -> Callable[[dict], tuple[torch.Tensor, torch.Tensor]]:
+    """``batch -> (positions (B, T, 2), yaws (B, T, 1))``: a planner module (``planner(image=...)``, under
+    ``peft_motion.precision.autocast(precision)``) or a callable."""
     if isinstance(planner, torch.nn.Module):
+        from peft_motion.precision import autocast
+
         parameter = next(planner.parameters(), None)
         device = parameter.device if parameter is not None else torch.device("cpu")
 
         def run(batch):
-            output = planner(image=batch["image"].to(device))
-            return output.positions, output.yaws
+            with autocast(precision, device.type):
+                output = planner(image=batch["image"].to(device))
+            return output.positions.float(), output.yaws.float()
 
         return run
     return planner
@@ -216,6 +220,7 @@ def closed_loop_unroll(
     batch_size: int = 8,
     semantic_map=None,
     ego_extent: tuple[float, float] = EGO_EXTENT,
+    precision: str | None = None,
 ) -> list[SceneRollout]:
     """Unroll ``planner`` on scenes of ``rasters``'s zarr; one `SceneRollout` per scene, in the given order.
 
@@ -232,6 +237,7 @@ def closed_loop_unroll(
         batch_size: scenes unrolled together (one planner forward per step for all of them).
         semantic_map: a ``SemanticMap`` for the off-road record (default: the rasterizer's map, if any).
         ego_extent: ego (length, width) for collisions, l5kit's ``EGO_EXTENT_LENGTH`` / ``EGO_EXTENT_WIDTH``.
+        precision: ``fp32`` / ``bf16`` / ``auto`` for a planner module's forward (None: as it is, fp32).
     """
     if batch_size < 1 or start_frame < 0 or (num_steps is not None and num_steps < 1):
         raise ValueError(f"batch_size >= 1, start_frame >= 0, num_steps >= 1 expected, got {batch_size}, "
@@ -252,7 +258,7 @@ def closed_loop_unroll(
             )
     if semantic_map is None:
         semantic_map = getattr(rasters.semantic_renderer, "map", None)
-    policy = _policy(planner)
+    policy = _policy(planner, precision)
     was_training = isinstance(planner, torch.nn.Module) and planner.training
     if isinstance(planner, torch.nn.Module):
         planner.eval()

@@ -221,10 +221,10 @@ def _evaluate(args) -> int:
     from peft_motion.training.experiment import evaluate, evaluation_trainer, load_model, with_ttst
 
     config = _load(args)
-    if args.closed_loop:
-        return _evaluate_closed_loop(args, config)
     if args.precision:
         config.precision = args.precision
+    if args.closed_loop:
+        return _evaluate_closed_loop(args, config)
     if args.rounds is not None:
         if args.rounds < 1:
             raise ConfigError(f"--rounds must be >= 1, got {args.rounds}")
@@ -287,7 +287,12 @@ def _evaluate_closed_loop(args, config) -> int:
     data.closed_loop = closed_loop_settings(data.closed_loop, {k: v for k, v in overrides.items() if v is not None})
     rows = data.closed_loop_rows(model)
     out = args.out or _evaluation_path(config, args.checkpoint, "closed_loop")
-    record = {"checkpoint": str(args.checkpoint), "settings": data.closed_loop, **aggregate_closed_loop(rows)}
+    record = {
+        "checkpoint": str(args.checkpoint),
+        "precision": config.precision,
+        "settings": data.closed_loop,
+        **aggregate_closed_loop(rows),
+    }
     save_json(out, {**record, "scenes_table": rows})
     table = out.with_suffix(".md")
     table.write_text(closed_loop_table(rows) + "\n")

@@ -119,14 +119,16 @@ class L5ExperimentData:
         return scenes[:limit] if limit else scenes
 
     def closed_loop_rows(self, model) -> list[dict]:
-        """Per-scene closed-loop rows (``closed_loop_metrics.scene_metrics``) of ``model`` on the test scenes."""
+        """Per-scene closed-loop rows (``closed_loop_metrics.scene_metrics``) of ``model`` on the test scenes, the
+        planner's forward in the experiment's ``precision``."""
         from peft_motion.training.closed_loop import closed_loop_unroll
         from peft_motion.training.closed_loop_metrics import scene_metrics
 
         if self.closed_loop is None:
             raise ConfigError(f"{self.config.path}: data.test has no 'closed_loop' mapping; closed loop is off")
         options = {k: v for k, v in self.closed_loop.items() if k != "max_scenes"}
-        rollouts = closed_loop_unroll(model, self.test_rasters, self.closed_loop_scenes(), **options)
+        scenes = self.closed_loop_scenes()
+        rollouts = closed_loop_unroll(model, self.test_rasters, scenes, precision=self.config.precision, **options)
         return [scene_metrics(rollout) for rollout in rollouts]
 
     def closed_loop_metrics(self, model) -> dict[str, float]:

@@ -178,6 +178,10 @@ def test_planner_channels_must_match_the_rasterizer(tmp_path):
     planner = ViTPlanner(ViTPlannerConfig(in_channels=5)).train()
     (rollout,) = closed_loop_unroll(planner, rasters, num_steps=2)
     assert rollout.steps == 2 and np.isfinite(rollout.simulated_xy).all() and planner.training  # mode restored
+    (bf16,) = closed_loop_unroll(planner, rasters, num_steps=2, precision="bf16")
+    moved = np.linalg.norm(np.diff(rollout.simulated_xy, axis=0), axis=1)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(bf16.simulated_xy, axis=0), axis=1), moved, rtol=0.1, atol=0.05)
+    assert not np.array_equal(bf16.simulated_xy, rollout.simulated_xy)  # the forward ran under the bf16 autocast
     table = closed_loop_table([scene_metrics(rollout)])
     assert table.splitlines()[0].startswith("| scene | steps | ADE (m) |") and len(table.splitlines()) == 3
 

@@ -121,9 +121,9 @@ def test_evaluate_closed_loop_writes_results_and_table(l5_root, tmp_path, capsys
     _tiny_planner().save_pretrained(checkpoint)
     out = tmp_path / "closed.json"
     args = ["evaluate", str(path), "--checkpoint", str(checkpoint), "--closed-loop", "--max-scenes", "1"]
-    assert main([*args, "--num-steps", "3", "--out", str(out)]) == 0
+    assert main([*args, "--num-steps", "3", "--out", str(out), "--precision", "fp32"]) == 0
     record = json.loads(out.read_text())
-    assert record["scenes"] == 1 and record["settings"]["num_steps"] == 3
+    assert record["scenes"] == 1 and record["settings"]["num_steps"] == 3 and record["precision"] == "fp32"
     assert [row["steps"] for row in record["scenes_table"]] == [3]
     assert out.with_suffix(".md").read_text().startswith("| scene | steps |")
     assert "Table:" in capsys.readouterr().out
