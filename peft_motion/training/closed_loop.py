@@ -228,7 +228,8 @@ def closed_loop_unroll(
         planner: a ``ViTPlanner`` (or PEFT model over one), called as ``planner(image=...)`` in eval mode, or any
             callable ``batch -> (positions (B, T, 2), yaws (B, T, 1))`` in the current ego frame; the batch holds
             ``image``, ``target_positions``, ``target_yaws`` (the logged future seen from the simulated pose),
-            ``target_availabilities``, ``centroid``, ``yaw``.
+            ``target_availabilities``, ``centroid``, ``yaw``; its ``image`` is one buffer refilled every step
+            (clone it to keep it).
         rasters: the raster dataset whose settings (channels, semantic renderer, geometry) the unroll draws with.
         scene_indices: scenes of the zarr (default: all).
         start_frame: scene-relative first frame (l5kit's ``start_frame_index``).
