@@ -87,8 +87,8 @@ def scene_metrics(
 
 
 def aggregate_closed_loop(rows: Sequence[dict], validators: dict[str, float] | None = None) -> dict:
-    """Means of ADE / FDE over scenes, the count of scenes failing each validator and any of them (l5kit's
-    intervention count), and the scene count."""
+    """Means of ADE / FDE over scenes, the count of scenes failing each validator (l5kit's
+    ``ValidationCountingAggregator``) and any of them, and the scene count."""
     validators = DEFAULT_VALIDATORS if validators is None else validators
     if not rows:
         raise ValueError("aggregate_closed_loop: no scenes")
