@@ -67,6 +67,14 @@ def add_training_commands(subparsers) -> None:
     evaluate.add_argument("--rounds", type=int, default=None, help="sampling rounds (default: evaluation.num_rounds)")
     evaluate.add_argument("--precision", choices=("fp32", "bf16", "auto"), default=None, help="override precision")
     evaluate.add_argument("--max-windows", type=int, default=None, help="evaluate the split's first N windows only")
+    evaluate.add_argument(
+        "--closed-loop",
+        action="store_true",
+        help="Level 5: unroll the planner over the test scenes (data.test.closed_loop settings) instead",
+    )
+    evaluate.add_argument("--start-frame", type=int, default=None, help="closed loop: scene-relative first frame")
+    evaluate.add_argument("--num-steps", type=int, default=None, help="closed loop: planner steps per scene")
+    evaluate.add_argument("--max-scenes", type=int, default=None, help="closed loop: the first N test scenes only")
     evaluate.set_defaults(handler=_evaluate)
 
     visualize = subparsers.add_parser(
@@ -84,6 +92,12 @@ def add_training_commands(subparsers) -> None:
         "--windows", type=int, default=None, help="how many windows (default: evaluation.plot_scenes)"
     )
     visualize.add_argument("--seed", type=int, default=1, help="seed of the goal sampling")
+    visualize.add_argument(
+        "--attention",
+        choices=("ego", "cls"),
+        default=None,
+        help="Level 5: the last ViT block's attention from the ego's patch (or CLS) over the raster, base vs model",
+    )
     visualize.add_argument(
         "--out",
         type=Path,
@@ -212,6 +226,8 @@ def _evaluate(args) -> int:
     config = _load(args)
     if args.precision:
         config.precision = args.precision
+    if args.closed_loop:
+        return _evaluate_closed_loop(args, config)
     if args.rounds is not None:
         if args.rounds < 1:
             raise ConfigError(f"--rounds must be >= 1, got {args.rounds}")
@@ -259,6 +275,36 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _evaluate_closed_loop(args, config) -> int:
+    """``evaluate --closed-loop``: the aggregate and per-scene rows as JSON, the table as Markdown beside it."""
+    from peft_motion.data.cache import save_json
+    from peft_motion.training.closed_loop_metrics import aggregate_closed_loop, closed_loop_table
+    from peft_motion.training.config import ConfigError
+    from peft_motion.training.experiment import load_model
+    from peft_motion.training.l5 import closed_loop_settings
+
+    if config.data.dataset != "l5":
+        raise ConfigError(f"{args.config}: --closed-loop is a Level 5 evaluation (data.dataset: l5)")
+    model = load_model(config, args.checkpoint)
+    data = _data(config)
+    overrides = {"start_frame": args.start_frame, "num_steps": args.num_steps, "max_scenes": args.max_scenes}
+    data.closed_loop = closed_loop_settings(data.closed_loop, {k: v for k, v in overrides.items() if v is not None})
+    rows = data.closed_loop_rows(model)
+    out = args.out or _evaluation_path(config, args.checkpoint, "closed_loop")
+    record = {
+        "checkpoint": str(args.checkpoint),
+        "precision": config.precision,
+        "settings": data.closed_loop,
+        **aggregate_closed_loop(rows),
+    }
+    save_json(out, {**record, "scenes_table": rows})
+    table = out.with_suffix(".md")
+    table.write_text(closed_loop_table(rows) + "\n")
+    print(json.dumps(record, indent=2))
+    print(f"Results: {out}\nTable: {table}")
+    return 0
+
+
 def _base_config(model):
     return getattr(model, "get_base_model", lambda: model)().config
 
@@ -298,6 +344,8 @@ def _visualize(args) -> int:
         raise ConfigError(f"{checkpoint} is not a saved model or adapter folder (no config.json)")
     if args.windows is not None and args.windows < 1:
         raise ConfigError(f"--windows must be >= 1, got {args.windows}")
+    if args.attention:
+        return _visualize_attention(args, config, checkpoint)
     out = args.out or _evaluation_path(config, checkpoint, args.split, folder="plots").with_suffix(".png")
     paths = plot_adaptation(
         config,
@@ -310,6 +358,39 @@ def _visualize(args) -> int:
         split=args.split,
         count=args.windows,
     )
+    print("Plots: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _visualize_attention(args, config, checkpoint: Path) -> int:
+    """``visualize --attention``: per sample of the split, the base's and the model's map side by side (PNG)."""
+    import matplotlib.pyplot as plt
+
+    from peft_motion.models.vit_attention import ego_pixel, last_block_attention, plot_attention
+    from peft_motion.training.config import ConfigError
+    from peft_motion.training.experiment import load_model, pretrained_checkpoint
+    from peft_motion.viz import save_figure
+
+    if config.data.dataset != "l5":
+        raise ConfigError(f"--attention is for the Level 5 ViT planner, not {config.data.dataset}")
+    data = _data(config)
+    dataset = getattr(data, args.split)
+    models = {"base": load_model(config, args.base or pretrained_checkpoint(config))}
+    label = run_label(checkpoint)
+    models[label] = load_model(config, checkpoint)
+    raster = dataset.rasters
+    query = "cls" if args.attention == "cls" else ego_pixel(raster.raster_size, raster.ego_center)
+    out = args.out or _evaluation_path(config, checkpoint, f"{args.split}_attention", "plots").with_suffix(".png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for index in range(min(args.windows or 1, len(dataset))):
+        image = dataset[index]["image"]
+        maps = {label: last_block_attention(model, image[None], query)[0] for label, model in models.items()}
+        figure = plot_attention(image, maps, ego_pixel(raster.raster_size, raster.ego_center))
+        path = out if index == 0 else out.with_name(f"{out.stem}_{index}{out.suffix}")
+        save_figure(figure, path)
+        plt.close(figure)
+        paths.append(path)
     print("Plots: " + ", ".join(str(p) for p in paths))
     return 0
 
