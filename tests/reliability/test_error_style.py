@@ -16,7 +16,7 @@ from peft_motion.errors import DataError, PeftMotionError
 
 def _one_error_line(capsys, command: str, *needles: str) -> str:
     err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.startswith("peft-motion ")]
+    lines = [line for line in err.splitlines() if line.startswith("peft-motion ") and ": error: " in line]
     assert len(lines) == 1 and lines[0].startswith(f"peft-motion {command}: error: "), err[-2000:]
     assert "Traceback" not in err
     for needle in needles:

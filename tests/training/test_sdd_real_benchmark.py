@@ -45,6 +45,8 @@ def test_scaled_down_real_benchmark_runs_with_reference_rows_and_plots(scaled_do
     for label in ("constant velocity (1 guess)", "constant velocity, 20-guess fan", "base on its own domain"):
         assert label in table
     assert {p.name for p in (out / "plots").iterdir()} == {
+        "curve_full_n10.png",
+        "curve_mosa_n10.png",
         "full_n10.png",
         "full_n10_goal_change.png",
         "mosa_n10.png",
