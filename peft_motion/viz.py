@@ -65,7 +65,8 @@ def plot_before_after(samples: Sequence[dict], titles: tuple[str, str] = ("pretr
 
     Args:
         samples: dicts with ``scene``, ``observed``, ``future``, ``before`` and ``after`` (K, T, 2) predictions,
-            optionally ``label`` (shown in the titles).
+            optionally ``label`` (shown in the titles: the scene and window) and ``before_fde`` / ``after_fde``
+            (each column's top-K FDE of the window, original px, shown in its title).
         titles: column titles.
 
     Returns:
@@ -80,13 +81,14 @@ def plot_before_after(samples: Sequence[dict], titles: tuple[str, str] = ("pretr
     for row, sample in enumerate(samples):
         for column, key in enumerate(("before", "after")):
             label = f" — {sample['label']}" if sample.get("label") else ""
+            fde = f", FDE {sample[f'{key}_fde']:.1f} px" if sample.get(f"{key}_fde") is not None else ""
             plot_forecast(
                 axes[row, column],
                 sample["scene"],
                 sample["observed"],
                 sample["future"],
                 sample[key],
-                title=f"{titles[column]}{label}",
+                title=f"{titles[column]}{label}{fde}",
             )
     axes[0, 0].legend(loc="lower left", fontsize=6)
     figure.tight_layout()

@@ -291,14 +291,16 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     records = list(log.load(digests).values())
     paths, plots = (None, None, ""), []
     if state.is_main_process:
-        k = config.evaluation.num_samples
+        metrics = _table_metrics(records, config.evaluation.num_samples)
         paths = write_tables(
             records,
             config.output_dir,
-            metrics=(f"min_fde_{k}", f"min_ade_{k}"),
+            metrics=metrics,
             methods=[m.name for m in config.adapt.methods],
-            unit=_metric_unit(config),
-            references=constant_velocity_rows([splits(split) for split in split_seeds(config)], k),
+            unit=_metric_unit(config, metrics),
+            references=constant_velocity_rows(
+                [splits(split) for split in split_seeds(config)], config.evaluation.num_samples
+            ),
             paired_against=_full_fine_tuning(config),
             val_rounds=config.evaluation.val_rounds,
         )
@@ -345,9 +347,17 @@ def constant_velocity_rows(splits: list, k: int) -> dict[str, dict[str, float]]:
     }
 
 
-def _metric_unit(config: ExperimentConfig) -> str:
-    """Level 5 errors are open-loop metres; the heatmap datasets' are original pixels (the results' default)."""
-    return "metres, open loop" if config.data.dataset == "l5" else "original pixels"
+def _table_metrics(records: list[dict], k: int) -> tuple[str, ...]:
+    """Top-K FDE and ADE, then the closed-loop ADE and FDE where the runs measured them (Level 5)."""
+    closed_loop = tuple(m for m in ("closed_loop_ade", "closed_loop_fde") if any(m in r["metrics"] for r in records))
+    return (f"min_fde_{k}", f"min_ade_{k}", *closed_loop)
+
+
+def _metric_unit(config: ExperimentConfig, metrics: tuple[str, ...]) -> dict[str, str]:
+    """Level 5 errors are metres, open or closed loop; the heatmap datasets' are original pixels."""
+    if config.data.dataset != "l5":
+        return dict.fromkeys(metrics, "original pixels")
+    return {m: "metres, closed loop" if m.startswith("closed_loop_") else "metres, open loop" for m in metrics}
 
 
 def _forecasts(model, batch, num_samples: int, seed: int):
@@ -381,6 +391,7 @@ def plot_adaptation(
     adapter in ``adapted_dir`` against the base (``base_dir``, default the experiment's pretrained model):
     ``out_path``, the pretrained and the adapted predictions side by side, and ``<stem>_goal_change.png``, the
     paper's goal-heatmap difference (adapted − pretrained goal probability, with the adapted predictions)."""
+    from peft_motion.metrics import min_fde_k
     from peft_motion.viz import goal_probability_map, plot_before_after, plot_goal_change, save_figure
 
     batch = _plot_batch(config, data, split, count)
@@ -389,17 +400,24 @@ def plot_adaptation(
     before, after = (_forecasts(model, batch, config.evaluation.num_samples, seed) for model in (base, adapted))
     temperature = getattr(getattr(base, "config", None), "temperature", 1.0)
     goal_before, goal_after = (goal_probability_map(p.goal_logits, temperature) for p in (before, after))
-    samples = [
-        {
-            "scene": batch["scene"][i],
-            "observed": batch["observed"][i],
-            "future": batch["future"][i],
-            "before": before.trajectories[i],
-            "after": after.trajectories[i],
-            "label": f"window {int(batch['sample_id'][i])}",
-        }
-        for i in range(len(batch["scene"]))
-    ]
+    fde_before, fde_after = (min_fde_k(p.goals, batch["future"][:, -1], batch["pixel_scale"]) for p in (before, after))
+    scene_ids = getattr(getattr(data, "windows", None), "scene_id", None)
+    samples = []
+    for i in range(len(batch["scene"])):
+        window = int(batch["sample_id"][i])
+        scene = f"{scene_ids[window]} " if scene_ids is not None else ""
+        samples.append(
+            {
+                "scene": batch["scene"][i],
+                "observed": batch["observed"][i],
+                "future": batch["future"][i],
+                "before": before.trajectories[i],
+                "after": after.trajectories[i],
+                "label": f"{scene}#{window}",
+                "before_fde": float(fde_before[i]),
+                "after_fde": float(fde_after[i]),
+            }
+        )
     out_path = Path(out_path)
     paths = [save_figure(plot_before_after(samples, titles=("pretrained", label)), out_path)]
     changes = [

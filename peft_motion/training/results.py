@@ -117,6 +117,8 @@ def summarize(records, metric: str) -> dict[tuple[str, int], dict]:
     values = defaultdict(list)
     trainable = {}
     for record in records:
+        if metric not in record["metrics"]:  # e.g. the closed loop, measured on the target test scenes only
+            continue
         key = (record["method"], int(record["n_target"]))
         values[key].append(float(record["metrics"][metric]))
         trainable[record["method"]] = int(record.get("trainable", 0))
@@ -153,7 +155,11 @@ def _counts(records) -> tuple[int, int]:
 
 
 def _metric_title(metric: str) -> str:
-    return f"Top-{metric.rsplit('_', 1)[-1]} {metric.split('_')[1].upper()}"
+    """``min_fde_20`` -> ``Top-20 FDE``; other metrics (``closed_loop_ade``) -> ``Closed loop ADE``."""
+    if metric.startswith("min_"):
+        return f"Top-{metric.rsplit('_', 1)[-1]} {metric.split('_')[1].upper()}"
+    *words, last = metric.split("_")
+    return " ".join(words).capitalize() + " " + last.upper()
 
 
 def _markdown_table(
@@ -241,7 +247,10 @@ def _noise_lines(records, metric: str, comparisons: dict, unit: str, val_rounds:
             "(median half-width of the 95 % intervals against no adaptation)."
         )
     if any(c is None for c in comparisons.values()):
-        lines.append("- Rows without per-window errors (written before they were stored) have no interval.")
+        lines.append(
+            "- Rows without per-window errors (written before they were stored, or a metric measured per scene) have "
+            "no interval."
+        )
     return lines
 
 
@@ -249,7 +258,7 @@ def write_tables(
     records,
     out_dir: str | os.PathLike,
     metrics=("min_fde_20", "min_ade_20"),
-    unit: str = "original pixels",
+    unit: str | dict[str, str] = "original pixels",
     methods: list[str] | None = None,
     references: dict[str, dict[str, float]] | None = None,
     paired_against: str | None = None,
@@ -262,6 +271,7 @@ def write_tables(
     generalization error and against ``paired_against`` (a method name, full fine-tuning in the benchmark) with
     95 % bootstrap intervals (``peft_motion.training.statistics``), the sampling noise and the resolution;
     ``val_rounds`` is the validation's rounds, for its noise. The CSV has one row per cell, with the intervals.
+    ``unit`` is one unit for every metric, or metric -> unit.
     """
     records = list(records)
     references = references or {}
@@ -269,7 +279,9 @@ def write_tables(
     methods = methods or list(dict.fromkeys(r["method"] for r in adapted))
     n_targets = sorted({int(r["n_target"]) for r in adapted})
     sections, rows = [], []
+    units = unit if isinstance(unit, dict) else dict.fromkeys(metrics, unit)
     for metric in metrics:
+        unit = units[metric]
         summary = summarize(records, metric)
         comparisons = paired_comparisons(records, metric, methods, n_targets, paired_against)
         sections.append(

@@ -138,6 +138,12 @@ def test_benchmark_runs_record_closed_loop_metrics(l5_root, tmp_path):
     assert sorted(records) == ["generalization/n0/seed1", "head/n4/seed1"]
     for record in records.values():
         assert record["metrics"]["closed_loop_scenes"] == 2 and record["metrics"]["closed_loop_ade"] > 0
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert "Top-1 FDE (metres, open loop)" in table
+    for name in ("ade", "fde"):
+        assert f"Closed loop {name.upper()} (metres, closed loop), mean ± std over seeds" in table
+        value = records["head/n4/seed1"]["metrics"][f"closed_loop_{name}"]
+        assert "| head | " in table.split(f"Closed loop {name.upper()}")[1] and f"{value:.2f} ± 0.00" in table
 
 
 def test_visualize_attention_writes_base_and_model_panels(l5_root, tmp_path, capsys):

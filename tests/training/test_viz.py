@@ -7,6 +7,9 @@ import torch
 from peft_motion.viz import goal_probability_map, plot_before_after, plot_goal_change, save_figure
 
 
+_plain = plot_before_after
+
+
 def _sample(seed):
     rng = np.random.default_rng(seed)
     return {
@@ -65,16 +68,26 @@ def test_goal_change_figure_is_red_where_the_goal_gained_and_blue_where_it_lost(
     assert red - same_red > 2000 and blue - same_blue > 2000  # both have the colour bar; only one has the change
 
 
-def test_plot_adaptation_draws_predictions_and_the_goal_heatmap_difference(tiny_setup, tmp_path):
+def test_plot_adaptation_draws_predictions_and_the_goal_heatmap_difference(tiny_setup, tmp_path, monkeypatch):
     from PIL import Image
 
+    from peft_motion import viz
     from peft_motion.training.experiment import adapt, pretrain
     from peft_motion.training.protocol import plot_adaptation
 
     config, data = tiny_setup
     pretrain(config, data)
     result = adapt(config, data, config.method("full"), 4, 1, tmp_path / "run")
+    figures = []
+    monkeypatch.setattr(viz, "plot_before_after", lambda *a, **k: figures.append(_plain(*a, **k)) or figures[-1])
     before_after, change = plot_adaptation(config, data, result.model_dir, tmp_path / "full.png", label="full")
+    titles = [ax.get_title() for ax in figures[0].axes]
+    window = int(data.target_test.indices[0])
+    # each panel names its scene and window, and its own top-K FDE (the tables' convention, original px)
+    assert titles[0].startswith(f"pretrained — {data.windows.scene_id[window]} #{window}, FDE ")
+    assert titles[1].startswith(f"full — {data.windows.scene_id[window]} #{window}, FDE ") and titles[1].endswith(
+        " px"
+    )
     assert before_after.name == "full.png" and change.name == "full_goal_change.png"
     pixels = np.asarray(Image.open(change).convert("L"))
     assert pixels.std() > 10  # a picture, not a blank canvas
