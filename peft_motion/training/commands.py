@@ -117,6 +117,19 @@ def add_training_commands(subparsers) -> None:
         help="run and tabulate only these seeds (default: adapt.seeds); a later run with more seeds reuses these runs",
     )
     benchmark.add_argument(
+        "--shard",
+        type=_shard,
+        default=None,
+        metavar="K/N",
+        help="run only the K-th of N fixed parts of the plan, logging to results.shard-K-of-N.jsonl (no tables); "
+        "shards run side by side on one output folder (e.g. a job array); a plain run afterwards merges them",
+    )
+    benchmark.add_argument(
+        "--tabulate-only",
+        action="store_true",
+        help="run nothing: write the table from results.jsonl and every shard's log",
+    )
+    benchmark.add_argument(
         "--methods",
         nargs="+",
         default=None,
@@ -128,6 +141,14 @@ def add_training_commands(subparsers) -> None:
     demo.add_argument("--config", type=Path, default=Path("experiments/demo.yaml"), help="the demo experiment YAML")
     demo.add_argument("--output-dir", type=Path, default=None, help="override output_dir")
     demo.set_defaults(handler=_demo)
+
+
+def _shard(text: str) -> tuple[int, int]:
+    """``K/N`` -> ``(K, N)`` with 1 <= K <= N."""
+    k, separator, n = text.partition("/")
+    if not (separator and k.isdigit() and n.isdigit() and 1 <= int(k) <= int(n)):
+        raise argparse.ArgumentTypeError(f"expected K/N with 1 <= K <= N (e.g. 2/4), got {text!r}")
+    return int(k), int(n)
 
 
 def _add_config(parser) -> None:
@@ -403,7 +424,13 @@ def _benchmark(args) -> int:
         config.adapt.seeds = tuple(args.seeds)
     if args.methods is not None:
         config.adapt.methods = [config.method(name) for name in args.methods]
-    result = run_benchmark(config, resume=args.resume)
+    result = run_benchmark(config, resume=args.resume, shard=args.shard, tabulate_only=args.tabulate_only)
+    if args.shard:
+        k, n = args.shard
+        print(f"Shard {k}/{n}: {result.ran} ran, {result.skipped} already done (of the whole plan)")
+        print(f"Results: {config.output_dir / f'results.shard-{k}-of-{n}.jsonl'}")
+        print(f"Tables: when every shard is done, `peft-motion benchmark {args.config} --tabulate-only`")
+        return 0
     _print_benchmark(result)
     return 0
 

@@ -13,25 +13,26 @@ import json
 import os
 import socket
 import time
-from contextlib import nullcontext
 from pathlib import Path
 from typing import Self
 
 from peft_motion.errors import OutputDirError
 
 
-__all__ = ["LOCK_FILE", "OutputDirLock", "holding_output_dir"]
+__all__ = ["LOCK_FILE", "OutputDirLock", "holding_output_dir", "shard_lock_name"]
 
 LOCK_FILE = ".peft-motion.lock"
 
 
 class OutputDirLock:
     """``with OutputDirLock(folder):`` holds ``folder`` for this process, or raises ``OutputDirError`` naming the
-    holder's PID at once (no waiting)."""
+    holder's PID at once (no waiting; with ``wait``, blocks until the holder is done). ``name`` picks the lock file:
+    a benchmark shard holds its own (``shard_lock_name``), beside the whole folder's ``LOCK_FILE``."""
 
-    def __init__(self, folder: str | os.PathLike):
+    def __init__(self, folder: str | os.PathLike, name: str = LOCK_FILE, wait: bool = False):
         self.folder = Path(folder)
-        self.path = self.folder / LOCK_FILE
+        self.path = self.folder / name
+        self.wait = wait
         self._descriptor: int | None = None
 
     def __enter__(self) -> Self:
@@ -41,7 +42,7 @@ class OutputDirLock:
         except OSError as error:
             raise OutputDirError(f"{self.folder}: cannot use it as the output folder: {error}") from None
         try:
-            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(descriptor, fcntl.LOCK_EX if self.wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _read_holder(descriptor)
             os.close(descriptor)
@@ -71,15 +72,33 @@ def _read_holder(descriptor: int) -> dict:
     return holder if isinstance(holder, dict) else {}
 
 
+def shard_lock_name(shard: tuple[int, int]) -> str:
+    """The lock file of shard ``(k, n)`` of a benchmark."""
+    return f".peft-motion.shard-{shard[0]}-of-{shard[1]}.lock"
+
+
+def _check_free(folder: Path, names: list[str]) -> None:
+    """Raise ``OutputDirError`` (naming the holder) when another process holds one of these lock files."""
+    for name in names:
+        with OutputDirLock(folder, name):
+            pass
+
+
 def holding_output_dir(function):
-    """Decorate ``function(config, ...)`` to run holding ``config.output_dir``'s lock (by the launch's main process
-    only: the other processes of a ``torchrun`` launch share its folder)."""
+    """Decorate ``function(config, ..., shard=None)`` to run holding ``config.output_dir``'s lock (by the launch's
+    main process only: the other processes of a ``torchrun`` launch share its folder). A shard (``shard=(k, n)``)
+    holds its own lock and refuses while a whole run holds the folder; a whole run refuses while any shard runs."""
 
     @functools.wraps(function)
-    def run(config, *args, **kwargs):
+    def run(config, *args, shard: tuple[int, int] | None = None, **kwargs):
         from accelerate import PartialState
 
-        with OutputDirLock(config.output_dir) if PartialState().is_main_process else nullcontext():
-            return function(config, *args, **kwargs)
+        if not PartialState().is_main_process:
+            return function(config, *args, shard=shard, **kwargs)
+        folder = Path(config.output_dir)
+        with OutputDirLock(folder, shard_lock_name(shard) if shard else LOCK_FILE):
+            others = [LOCK_FILE] if shard else sorted(p.name for p in folder.glob(".peft-motion.shard-*.lock"))
+            _check_free(folder, others)
+            return function(config, *args, shard=shard, **kwargs)
 
     return run

@@ -21,7 +21,7 @@ import torch
 from accelerate import PartialState
 from tqdm.auto import tqdm
 
-from peft_motion.training.config import ExperimentConfig
+from peft_motion.training.config import ConfigError, ExperimentConfig
 from peft_motion.training.experiment import (
     adapt,
     generalization_error,
@@ -247,29 +247,67 @@ def _terminate_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+def results_logs(output_dir: Path) -> list[ResultsLog]:
+    """The benchmark's logs: ``results.jsonl`` and every shard's ``results.shard-K-of-N.jsonl``."""
+    shards = sorted(Path(output_dir).glob("results.shard-*-of-*.jsonl"))
+    return [ResultsLog(Path(output_dir) / "results.jsonl"), *(ResultsLog(path) for path in shards)]
+
+
+def _load_all(logs: list[ResultsLog], digests: dict[str, str]) -> dict[str, dict]:
+    return {key: record for log in logs for key, record in log.load(digests).items()}
+
+
 @holding_output_dir
-def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> BenchmarkResult:
+def run_benchmark(
+    config: ExperimentConfig,
+    data=None,
+    resume: bool = True,
+    shard: tuple[int, int] | None = None,
+    tabulate_only: bool = False,
+) -> BenchmarkResult:
     """Run (or finish) the benchmark of ``config`` and write its tables.
 
     With ``config.workers > 1`` (single-process launches only) the runs are spread over that many worker
     processes, each with ``torch_threads`` threads; the main process alone appends to the log. The output folder is
     locked for the run: a second benchmark on it stops at once, naming the holder's PID.
+
+    ``shard=(k, n)`` runs only the k-th of n fixed parts of the plan (every n-th run, from the k-th), logging to its
+    own ``results.shard-k-of-n.jsonl`` and writing no tables; shards run side by side (on one machine or a cluster's
+    job array over a shared folder), the first to need the pretrained model trains it while the others wait. A whole
+    run afterwards (or ``tabulate_only``, which runs nothing) reads every shard's log, runs what is still missing and
+    writes the one table.
     """
+    from peft_motion.training.lock import OutputDirLock
     from peft_motion.training.provenance import move_aside
 
+    if shard is not None and not (len(shard) == 2 and 1 <= shard[0] <= shard[1]):
+        raise ConfigError(f"--shard: expected K/N with 1 <= K <= N, got {shard}")
     state = PartialState()
     splits = SplitData(config, data)
     data = splits(split_seeds(config)[0])
-    log = ResultsLog(config.output_dir / "results.jsonl")
-    if not resume and state.is_main_process and log.path.is_file():
-        move_aside(log.path, "a fresh run was asked for (--no-resume)")
+    logs = results_logs(config.output_dir)
+    log = ResultsLog(config.output_dir / f"results.shard-{shard[0]}-of-{shard[1]}.jsonl") if shard else logs[0]
+    if not resume and state.is_main_process:
+        if shard or tabulate_only:
+            raise ConfigError(
+                "--no-resume starts the whole benchmark afresh: run it without --shard / --tabulate-only"
+            )
+        for old in logs:
+            if old.path.is_file():
+                move_aside(old.path, "a fresh run was asked for (--no-resume)")
+        logs = logs[:1]
     state.wait_for_everyone()
-    pretrained = _ensure_pretrained(config, data, resume).resolve()
+    if tabulate_only:
+        pretrained = pretrained_checkpoint(config).resolve()
+    else:
+        with OutputDirLock(config.output_dir, ".peft-motion.pretrain.lock", wait=True):
+            pretrained = _ensure_pretrained(config, data, resume).resolve()
     source_test = getattr(data, "source_test", None)
     planned = plan_runs(config, own_domain=source_test is not None and len(source_test) > 0)
     digests = {run.id: run_settings(config, run, pretrained) for run in planned}
-    done = log.load(digests)
-    pending = [run for run in planned if run.id not in done]
+    done = _load_all(logs, digests)
+    mine = planned[shard[0] - 1 :: shard[1]] if shard else planned
+    pending = [] if tabulate_only else [run for run in mine if run.id not in done]
     workers = min(config.workers, len(pending)) if state.num_processes == 1 else 1
     progress = tqdm(
         total=len(pending),
@@ -288,9 +326,9 @@ def run_benchmark(config: ExperimentConfig, data=None, resume: bool = True) -> B
     with _terminate_as_interrupt():
         _run_all(config, splits, pending, pretrained, workers, resume, sink)
     progress.close()
-    records = list(log.load(digests).values())
+    records = list(_load_all(results_logs(config.output_dir), digests).values())
     paths, plots = (None, None, ""), []
-    if state.is_main_process:
+    if state.is_main_process and not shard:
         metrics = _table_metrics(records, config.evaluation.num_samples)
         paths = write_tables(
             records,
