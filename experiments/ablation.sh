@@ -4,7 +4,8 @@
 #
 #   bash experiments/ablation.sh            # PEFT_MOTION overrides the command, OUT the output root
 #
-# The order puts the references first (the shipped settings of full FT, MoSA and encoder tuning), then one factor
+# The order puts the references first (the shipped settings of full FT, MoSA and encoder tuning, and MoSA without and
+# FT with the smoothed selection: the first learning curves put the validation optimum before epoch 9), then one factor
 # each for full FT and MoSA, then the rest of the learning-rate / rank / selection grid.
 set -euo pipefail
 PEFT_MOTION=${PEFT_MOTION:-peft-motion}
@@ -18,7 +19,7 @@ factor() {
     /usr/bin/time -f "== ${name} wall %e s" $PEFT_MOTION benchmark "$CONFIG" --output-dir "$OUT/$name" "$@"
 }
 
-factor base --methods full mosa encoder
+factor base --methods full mosa encoder mosa_raw full_smoothed
 factor random_draw --methods full mosa --set data.n_target_rule=random
 factor val_rounds5 --methods full mosa --set evaluation.val_rounds=5
 factor augment --methods full mosa --set adapt.augment=true
