@@ -187,9 +187,9 @@ FEW_SHOT = [
      "blue: less).")),
     ("code", ("from IPython.display import Image, display\n\n"
      "print([p.name for p in result.plots])\n"
-     "assert [p.name for p in result.plots] == [\"full_n10.png\", \"full_n10_goal_change.png\", \"mosa_n10.png\", \"mosa_n10_goal_change.png\"]\n"
+     "assert [p.name for p in result.plots] == [\"curve_full_n10.png\", \"curve_mosa_n10.png\", \"full_n10.png\", \"full_n10_goal_change.png\", \"mosa_n10.png\", \"mosa_n10_goal_change.png\"]\n"
      "assert all(p.stat().st_size > 10_000 for p in result.plots)\n"
-     "display(Image(str(result.plots[2])), Image(str(result.plots[3])))")),
+     "display(Image(str(result.plots[4])), Image(str(result.plots[5])), Image(str(result.plots[1])))")),
 ]
 
 

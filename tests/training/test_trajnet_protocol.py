@@ -138,8 +138,9 @@ def test_pretrain_writes_learning_curve_and_an_interrupted_run_resumes_to_the_sa
     path = write_config(TRAJNET_EXPERIMENT, tmp_path, trajnet_root, "trajnet")
     model_dir = _pretrain(path, tmp_path, "straight")
     curve = json.loads((model_dir / "learning_curve.json").read_text())
-    # 24 train windows x 8 augmentations in one-scene batches of 4: 48 steps an epoch, 72 in 1.5 epochs
-    assert [point["step"] for point in curve] == list(range(8, 73, 8))
+    # 24 train windows x 8 augmentations in one-scene batches of 4: 48 steps an epoch, 72 in 1.5 epochs; step 0 is
+    # the initial model, before any step
+    assert [point["step"] for point in curve] == [0, *range(8, 73, 8)]
     assert {"eval_min_ade_5", "eval_min_fde_5"} <= set(curve[0])
     assert cv2.imread(str(model_dir / "learning_curve.png")).std() > 0
 
