@@ -133,6 +133,18 @@ class GroupTargetingConfig(PeftConfig):
             self.target_modules = set(self.target_modules)
         if isinstance(self.exclude_modules, (list, tuple)):
             self.exclude_modules = set(self.exclude_modules)
+
+    def to_dict(self) -> dict:
+        """The config as saved (``adapter_config.json``): a base loaded from the model zoo's folder is recorded by
+        its entry name, so that a pushed adapter stays loadable (``peft_motion.zoo.load(name)``). In memory the
+        local path stays, so that saving finds the base's ``config.json`` without asking the Hub."""
+        from peft_motion.tuners.cards import portable_base_name
+
+        data = super().to_dict()
+        entry = portable_base_name(data.get("base_model_name_or_path"))
+        if entry and "/" not in entry:
+            data["base_model_name_or_path"] = entry
+        return data
         if self.task_type is not None:
             raise ValueError(
                 f"`task_type` must be None for motion forecasters (got {self.task_type!r}): PEFT's task wrappers "
@@ -397,12 +409,15 @@ class AdditiveTuner(BaseTuner):
                 )
 
     def _prepare_adapter_config(self, peft_config: PeftConfig, model_config: dict) -> PeftConfig:
-        from peft_motion.tuners.cards import portable_base_name
+        from peft_motion import zoo
 
-        # a base loaded from the model zoo's folder is recorded by its entry name: a pushed adapter stays loadable
-        entry = portable_base_name(peft_config.base_model_name_or_path)
-        if entry and "/" not in entry:
-            peft_config.base_model_name_or_path = entry
+        # an adapter saved with a zoo entry's name (GroupTargetingConfig.to_dict) points at the base's folder in
+        # memory, as an absolute path, so that saving it again (from any folder) finds the base's config.json
+        # without asking the Hub
+        name = peft_config.base_model_name_or_path
+        if name and "/" not in name and name in zoo.list():
+            folder = os.path.abspath(name) if os.path.isdir(name) else str(zoo.path(name))
+            peft_config.base_model_name_or_path = folder
         # groups (or, with no target given at all, the model type's default groups) become module names
         if peft_config.groups is not None or peft_config.target_modules is None:
             names, groups = resolve_groups(self.model, model_config, peft_config.groups, tuple(self.layers_mapping))

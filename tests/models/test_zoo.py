@@ -64,12 +64,15 @@ def test_a_missing_local_path_names_itself_and_the_zoo_instead_of_the_hub(tiny_z
 def test_an_adapter_of_a_zoo_base_records_the_entry_name_and_reloads_by_it(tiny_zoo, tmp_path, monkeypatch):
     import json
 
+    import peft.utils.save_and_load as peft_saving
     from peft import PeftModel, get_peft_model
 
     from peft_motion import MoSAConfig
 
     root, trained = tiny_zoo
     monkeypatch.chdir(tmp_path)
+    hub_lookups = []
+    monkeypatch.setattr(peft_saving, "check_file_exists_on_hf_hub", lambda *args, **kw: hub_lookups.append(args))
     base = YNet.from_pretrained(root / "ynet_sdd_trajnet")  # loaded by its path
     model = get_peft_model(base, MoSAConfig(r=1, groups=["encoder"]))
     model.save_pretrained(tmp_path / "adapter")
@@ -78,7 +81,13 @@ def test_an_adapter_of_a_zoo_base_records_the_entry_name_and_reloads_by_it(tiny_
     by_name = YNet.from_pretrained("ynet_sdd_trajnet")  # an entry name loads the zoo's folder
     torch.testing.assert_close(by_name.state_dict(), trained.state_dict())
     reloaded = PeftModel.from_pretrained(by_name, tmp_path / "adapter")
-    assert reloaded.peft_config["default"].base_model_name_or_path == "ynet_sdd_trajnet"
+    assert reloaded.peft_config["default"].to_dict()["base_model_name_or_path"] == "ynet_sdd_trajnet"
+    monkeypatch.chdir(tmp_path / "adapter")  # where the entry's name is no folder
+    reloaded.save_pretrained(tmp_path / "again")  # in memory the zoo's folder: saving asks no Hub
+    assert json.loads((tmp_path / "again" / "adapter_config.json").read_text())["base_model_name_or_path"] == (
+        "ynet_sdd_trajnet"
+    )
+    assert hub_lookups == []
     other = YNet(YNetConfig.from_preset("sdd_shortterm", **TINY_CHANNELS))
     other.save_pretrained(tmp_path / "elsewhere" / "mine")  # tmp_path is the zoo
     mine = YNet.from_pretrained(tmp_path / "elsewhere" / "mine")
