@@ -134,6 +134,12 @@ class GroupTargetingConfig(PeftConfig):
         if isinstance(self.exclude_modules, (list, tuple)):
             self.exclude_modules = set(self.exclude_modules)
 
+        if self.task_type is not None:
+            raise ValueError(
+                f"`task_type` must be None for motion forecasters (got {self.task_type!r}): PEFT's task wrappers "
+                "expect text-model inputs such as `input_ids`."
+            )
+
     def to_dict(self) -> dict:
         """The config as saved (``adapter_config.json``): a base loaded from the model zoo's folder is recorded by
         its entry name, so that a pushed adapter stays loadable (``peft_motion.zoo.load(name)``). In memory the
@@ -145,11 +151,6 @@ class GroupTargetingConfig(PeftConfig):
         if entry and "/" not in entry:
             data["base_model_name_or_path"] = entry
         return data
-        if self.task_type is not None:
-            raise ValueError(
-                f"`task_type` must be None for motion forecasters (got {self.task_type!r}): PEFT's task wrappers "
-                "expect text-model inputs such as `input_ids`."
-            )
 
     @classmethod
     def from_pretrained(cls, pretrained_model_name_or_path: str, subfolder: str | None = None, **kwargs):
