@@ -163,6 +163,12 @@ class MethodSpec:
     selection_window: int | None = None  # None: the adapt section's
     n_target: tuple[int, ...] | None = None  # None: the adapt section's (a rank study may run only N = 30)
 
+    @property
+    def groups(self):
+        """The method's groups option: a list, ``"auto"`` (chosen per run by ``peft_motion.select_groups`` from the
+        run's N_target and validation windows, with the ``selection`` options), or None."""
+        return self.options.get("groups")
+
 
 @dataclass
 class AdaptConfig(TrainConfig):
@@ -288,8 +294,13 @@ def _methods(values: Any, path: Path, model_type: str, pretrain_only: bool = Fal
             if not isinstance(n_target, list) or not n_target:
                 raise _fail(path, f"{where}.n_target", f"expected a non-empty list of sample counts, got {n_target!r}")
             n_target = tuple(_number(path, f"{where}.n_target", v, integer=True, low=1) for v in n_target)
-        if "groups" in options:
+        if options.get("groups") == "auto":
+            if method != "mosa":
+                raise _fail(path, f"{where}.groups", f"'auto' chooses MoSA's groups; method {method!r} takes a list")
+        elif "groups" in options:
             options["groups"] = normalise_groups(options["groups"], path, f"{where}.groups", model_type)
+        if "selection" in options:
+            _check_selection(path, f"{where}.selection", options)
         specs.append(
             MethodSpec(
                 name=str(name),
@@ -301,6 +312,22 @@ def _methods(values: Any, path: Path, model_type: str, pretrain_only: bool = Fal
             )
         )
     return specs
+
+
+SELECTION_OPTIONS = ("selector", "steps", "lr", "batch_size", "max_groups", "max_parameters", "keep_fraction")
+"""The ``selection`` options of a method with ``groups: auto`` (``peft_motion.select_groups`` keywords)."""
+
+
+def _check_selection(path: Path, field_name: str, options: dict) -> None:
+    """``selection`` goes with ``groups: auto`` and takes :data:`SELECTION_OPTIONS` only."""
+    selection = options["selection"]
+    if options.get("groups") != "auto":
+        raise _fail(path, field_name, "selection options need groups: auto (the groups are then chosen per run)")
+    if not isinstance(selection, dict):
+        raise _fail(path, field_name, f"expected a mapping of {list(SELECTION_OPTIONS)}, got {selection!r}")
+    unknown = sorted(set(selection) - set(SELECTION_OPTIONS))
+    if unknown:
+        raise _fail(path, field_name, f"unknown keys {unknown}; valid: {list(SELECTION_OPTIONS)}")
 
 
 def _number(path: Path, field_name: str, value, *, integer: bool = False, low=None, strict_low=None):
@@ -644,7 +671,8 @@ def _check_method_options(config: ExperimentConfig) -> None:
     for spec in config.adapt.methods:
         where = f"adapt.methods.{spec.name}"
         _number(config.path, f"{where}.learning_rate", spec.learning_rate, strict_low=0)
-        options = {k: v for k, v in spec.options.items() if k not in ("extra_trainable", "adapter_name")}
+        chosen_per_run = ("extra_trainable", "adapter_name", "selection", *(("groups",) * (spec.groups == "auto")))
+        options = {k: v for k, v in spec.options.items() if k not in chosen_per_run}
         if spec.method in ("mosa", "parallel"):
             config_cls = MoSAConfig if spec.method == "mosa" else ParallelConfig
             hints = _type_hints(config_cls)

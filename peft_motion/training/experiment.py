@@ -343,6 +343,7 @@ class AdaptationResult:
     selected_step: int | None = None  # the optimiser step of the kept weights (None: the last)
     selected_epoch: float | None = None
     per_window: dict = field(default_factory=dict)  # the test errors of every window and round (evaluate_windows)
+    selection: dict | None = None  # groups: auto: what peft_motion.select_groups chose, and why (GroupSelection)
 
     def record(self) -> dict:
         return dict(vars(self))
@@ -386,10 +387,15 @@ def adapt(
     start = time.perf_counter()
     set_seed(seed)
     model = load_model(config, pretrained)
-    model, summary = prepare_for_adaptation(model, method.method, verbose=config.show_progress, **method.options)
+    train_windows = data.target_subset(n_target, seed, augment=config.adapt.augment)
+    options, selection = dict(method.options), None
+    if method.groups == "auto":  # chosen from this run's training and validation windows; its time is the run's
+        selection = _select_groups(config, data, model, train_windows, options, seed)
+        options["groups"] = list(selection.groups)
+    model, summary = prepare_for_adaptation(model, method.method, verbose=config.show_progress, **options)
     trainer = train(
         model,
-        data.target_subset(n_target, seed, augment=config.adapt.augment),
+        train_windows,
         data.target_val,
         data.collator,
         run_dir,
@@ -427,6 +433,27 @@ def adapt(
         selected_step=selected_step,
         selected_epoch=selected_epoch,
         per_window=per_window,
+        selection=None if selection is None else selection.to_dict(),
+    )
+
+
+def _select_groups(config: ExperimentConfig, data, model, train_windows, options: dict, seed: int):
+    """``peft_motion.select_groups`` for a method with ``groups: auto``: its ``selection`` options (popped from
+    ``options``), its MoSA options as the adapters' template, the run's training and validation windows (never the
+    test set), the adapt batch size (at most the N windows) and the run's seed."""
+    from peft_motion import MoSAConfig, select_groups
+
+    settings = dict(options.pop("selection", None) or {})
+    template = {k: v for k, v in options.items() if k not in ("groups", "extra_trainable", "adapter_name")}
+    settings.setdefault("batch_size", min(config.adapt.batch_size, len(train_windows)))
+    return select_groups(
+        model,
+        train_windows,
+        data.collator,
+        val_windows=data.target_val,
+        config=MoSAConfig(**template),
+        seed=seed,
+        **settings,
     )
 
 

@@ -254,6 +254,24 @@ def _noise_lines(records, metric: str, comparisons: dict, unit: str, val_rounds:
     return lines
 
 
+def _chosen_groups(records) -> str:
+    """For methods with ``groups: auto``: how often each group set was chosen, per method and N_target."""
+    from collections import Counter
+
+    counts = defaultdict(Counter)
+    for record in records:
+        if record.get("selection"):
+            counts[record["method"], int(record["n_target"])]["+".join(record["selection"]["groups"])] += 1
+    if not counts:
+        return ""
+    title = "Groups chosen per run (`groups: auto`: `peft_motion.select_groups` on the run's N_target and validation"
+    lines = [title + " windows; runs per choice):", ""]
+    for (method, n_target), choices in sorted(counts.items()):
+        shown = ", ".join(f"{groups} ({runs})" for groups, runs in choices.most_common())
+        lines.append(f"- {method}, N={n_target}: {shown}")
+    return "\n".join(lines)
+
+
 def write_tables(
     records,
     out_dir: str | os.PathLike,
@@ -304,6 +322,9 @@ def write_tables(
                 paired += ["", "", ""] if c is None else [c.mean, c.low, c.high]
             row = [method, n_target, stats["trainable"], metric, stats["mean"], stats["std"], stats["runs"]]
             rows.append([*row, splits, seeds, *paired])
+    chosen = _chosen_groups(records)
+    if chosen:
+        sections.append(chosen)
     markdown = "\n\n".join(sections) + "\n"
     buffer = io.StringIO()
     writer = csv.writer(buffer)
