@@ -23,7 +23,6 @@ import yaml
 from peft_motion.adaptation import METHODS as ADAPTATION_METHODS
 from peft_motion.errors import OutputDirError, PeftMotionError
 from peft_motion.precision import PRECISIONS
-from peft_motion.training.trainer import BATCHINGS, LR_SCHEDULES, VALIDATION_METRICS
 from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 
 
@@ -47,6 +46,12 @@ __all__ = [
 ]
 
 DATA_ROOT_ENV = "PEFT_MOTION_DATA_ROOT"
+BATCHINGS = ("random", "scene")
+"""``random`` batches over the whole training set, or ``scene``: each batch from one scene (the authors' loader)."""
+LR_SCHEDULES = ("constant", "step", "one_cycle")
+"""``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
+VALIDATION_METRICS = ("ade", "fde")
+"""What the per-epoch validation measures: whole trajectories (``ade``, the authors') or the sampled goals only."""
 MODEL_TYPES = ("ynet", "ynet_mod", "vit_planner")
 GROUP_FAMILIES = {"ynet": "ynet", "ynet_mod": "ynet_mod", "vit_planner": "vit"}
 """Model type -> its family of MoSA group presets (``peft_motion.tuners.mosa.presets.GROUP_PATTERNS``)."""

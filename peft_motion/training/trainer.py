@@ -20,6 +20,7 @@ from peft_motion.data.datasets import BATCH_KEYS as _BATCH_KEYS
 from peft_motion.metrics import min_fde_k, topk_displacement_errors
 from peft_motion.output import progress_bars, warn
 from peft_motion.precision import autocast, resolve_precision
+from peft_motion.training.config import BATCHINGS, LR_SCHEDULES, VALIDATION_METRICS
 
 
 __all__ = [
@@ -31,13 +32,8 @@ __all__ = [
     "motion_training_arguments",
 ]
 
-BATCHINGS = ("random", "scene")
-LR_SCHEDULES = ("constant", "step", "one_cycle")
-"""``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
 _DEFAULT_OPTIM = TrainingArguments.__dataclass_fields__["optim"].default
 _DEFAULT_SCHEDULE = {"lr_scheduler_type": TrainingArguments.__dataclass_fields__["lr_scheduler_type"].default}
-VALIDATION_METRICS = ("ade", "fde")
-"""What the per-epoch validation measures: whole trajectories (``ade``, the authors') or the sampled goals only."""
 
 _MODEL_INPUTS = ("scene", "observed_maps")
 _PLANNER_INPUTS = ("image", "target_positions", "target_yaws", "target_availabilities")

@@ -46,13 +46,21 @@ def test_interval_covers_a_known_shift_and_excludes_zero(shift):
 
 
 def test_interval_excludes_zero_only_when_it_should():
-    """With no shift, a 95 % interval excludes 0 in about 5 % of generated benchmarks (1-13 of 100: each bound is
-    crossed with probability < 1 % for a true rate of 5 %)."""
+    """With no shift, a 95 % interval excludes 0 in about 5 % of generated benchmarks, a 50 % one in about half of
+    them: on the same 100 samples, 1-13 false alarms at 95 % and 35-65 at 50 % (each bound crossed with probability
+    < 1 % at the nominal rate). An interval that ignored its confidence level, or never excluded 0, fails."""
     rng = np.random.default_rng(1)
-    false_alarms = sum(
-        paired_bootstrap([rng.normal(0, 3.0, size=30)], n_resamples=499, seed=k).excludes_zero for k in range(100)
-    )
-    assert 1 <= false_alarms <= 13
+    samples = [rng.normal(0, 3.0, size=30) for _ in range(100)]
+
+    def false_alarms(confidence):
+        return sum(
+            paired_bootstrap([s], confidence=confidence, n_resamples=499, seed=k).excludes_zero
+            for k, s in enumerate(samples)
+        )
+
+    at_95, at_50 = false_alarms(0.95), false_alarms(0.50)
+    assert 1 <= at_95 <= 13
+    assert 35 <= at_50 <= 65
     assert not paired_bootstrap([np.zeros(10)]).excludes_zero  # identical errors: a zero-width interval at 0
 
 

@@ -518,8 +518,9 @@ class YNetPreTrainedModel(PreTrainedModel):
         """
         from .official import load_official_checkpoint
 
+        by_kind = {False: YNet, True: YNetMod} if cls is YNetPreTrainedModel else None  # the base picks by the keys
         return load_official_checkpoint(
-            cls, path_or_state_dict, config=config, allow_pickle=allow_pickle, preset=preset
+            cls, path_or_state_dict, config=config, allow_pickle=allow_pickle, preset=preset, by_kind=by_kind
         )
 
 

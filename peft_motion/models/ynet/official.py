@@ -173,16 +173,16 @@ def load_official_checkpoint(
     config: YNetConfig | None = None,
     allow_pickle: bool = False,
     preset: str | None = None,
+    by_kind: Mapping[bool, type] | None = None,
 ):
-    """Build ``model_cls`` (``YNet``, ``YNetMod``, or their base class to pick by the checkpoint) from an official
-    checkpoint and load it with ``strict=True``. Returns the model in eval mode."""
-    from .modeling_ynet import YNet, YNetMod, YNetPreTrainedModel
-
+    """Build ``model_cls`` (``YNet`` or ``YNetMod``) from an official checkpoint and load it with ``strict=True``;
+    with ``by_kind`` (``{False: YNet, True: YNetMod}``) the class is picked by the checkpoint's keys instead. Returns
+    the model in eval mode. The model classes come from the caller: this module imports none."""
     state_dict = read_official_checkpoint(path_or_state_dict, allow_pickle=allow_pickle)
     modular = is_modular_checkpoint(state_dict)
-    if model_cls is YNetPreTrainedModel:
-        model_cls = YNetMod if modular else YNet
-    if modular != (model_cls is YNetMod):
+    if by_kind is not None:
+        model_cls = by_kind[modular]
+    if modular != issubclass(model_cls.config_class, YNetModConfig):
         found, right = (
             ("Y-Net-Mod (encoder.scene_stages.*)", "YNetMod") if modular else ("Y-Net (encoder.stages.*)", "YNet")
         )
