@@ -9,11 +9,15 @@ Each type also derives from the built-in one a caller would catch (``ValueError`
 from __future__ import annotations
 
 
-__all__ = ["DataError", "DataFileNotFoundError", "OutputDirError", "PeftMotionError", "UnsafeFileError"]
+__all__ = ["ConfigError", "DataError", "DataFileNotFoundError", "OutputDirError", "PeftMotionError", "UnsafeFileError"]
 
 
 class PeftMotionError(Exception):
     """Base of the errors that come from what the user gave, not from a bug."""
+
+
+class ConfigError(PeftMotionError, ValueError):
+    """A config file (or what it names) cannot be used; the message names the file, the field and the fix."""
 
 
 class DataError(PeftMotionError, ValueError):

@@ -92,9 +92,7 @@ def resolve(name_or_path):
 
 def load(name: str, **kwargs):
     """The trained model of entry ``name`` (``AutoModel.from_pretrained`` on its folder; ``kwargs`` passed on)."""
-    from transformers import AutoModel
-
-    import peft_motion  # noqa: F401  (registers the model types)
+    from transformers import AutoModel  # knows the model types: importing peft_motion.zoo imported peft_motion
 
     folder = path(name)
     if not (folder / WEIGHTS_NAME).is_file():

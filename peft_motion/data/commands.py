@@ -11,46 +11,52 @@ import argparse
 import importlib
 import sys
 from collections import Counter
+from functools import partial
 from pathlib import Path
 
 
 def add_data_commands(subparsers) -> None:
-    """Add `prepare` and `synth` to the `peft-motion` sub-command parsers."""
+    """Add `prepare` (one sub-command per reader of :data:`PREPARE_COMMANDS`) and `synth` to the `peft-motion`
+    sub-command parsers."""
     prepare = subparsers.add_parser("prepare", help="Preprocess a dataset: cache its windows and print counts.")
     datasets = prepare.add_subparsers(dest="dataset", required=True)
-    for name, help_text in (("sdd", "Stanford Drone Dataset"), ("ind", "inD (levelXdata)")):
-        parser = datasets.add_parser(name, help=f"{help_text}: windows per scene and label.")
-        parser.add_argument("--root", required=True, type=Path, help="dataset folder (see DATASETS.md)")
-        parser.add_argument("--term", choices=("short", "long"), default="short", help="8+12 (short) or 5+30 (long)")
-        parser.add_argument("--scenes", nargs="+", default=None, help="scene ids or names (default: all)")
-        parser.add_argument(
-            "--labels", nargs="+", default=None, help="agent classes, e.g. Biker / bicycle (default: all)"
-        )
-        parser.add_argument(
-            "--cache-dir", default="auto", help="cache folder ('auto': $PEFT_MOTION_CACHE or ~/.cache)"
-        )
-        parser.set_defaults(handler=_prepare_windows)
-    l5 = datasets.add_parser("l5", help="Lyft Level 5 zarr: scenes, frames, agents and the route split.")
-    l5.add_argument("--root", required=True, type=Path, help="an l5kit zarr folder, e.g. scenes/train.zarr")
-    l5.set_defaults(handler=_prepare_l5)
-
+    for add_prepare in PREPARE_COMMANDS.values():
+        add_prepare(datasets)
     synth = subparsers.add_parser("synth", help="Write a synthetic style-shift world (SDD and inD formats).")
     synth.add_argument("--out", required=True, type=Path, help="output folder")
     synth.add_argument("--seed", type=int, default=0, help="random seed of the world")
     synth.set_defaults(handler=_synth)
 
 
+def add_window_prepare(datasets, name: str, title: str, label_keyword: str = "labels") -> None:
+    """`prepare <name>` for the trajectory reader ``peft_motion.data.<name>`` (windows per scene and label);
+    ``label_keyword`` is what its ``load_windows`` calls the agent types."""
+    parser = datasets.add_parser(name, help=f"{title}: windows per scene and label.")
+    parser.add_argument("--root", required=True, type=Path, help="dataset folder (see DATASETS.md)")
+    parser.add_argument("--term", choices=("short", "long"), default="short", help="8+12 (short) or 5+30 (long)")
+    parser.add_argument("--scenes", nargs="+", default=None, help="scene ids or names (default: all)")
+    parser.add_argument("--labels", nargs="+", default=None, help="agent classes, e.g. Biker / bicycle (default: all)")
+    parser.add_argument("--cache-dir", default="auto", help="cache folder ('auto': $PEFT_MOTION_CACHE or ~/.cache)")
+    parser.set_defaults(handler=_prepare_windows, label_keyword=label_keyword)
+
+
+def add_l5_prepare(datasets) -> None:
+    """`prepare l5`: scenes, frames, agents and the route split of an l5kit zarr."""
+    l5 = datasets.add_parser("l5", help="Lyft Level 5 zarr: scenes, frames, agents and the route split.")
+    l5.add_argument("--root", required=True, type=Path, help="an l5kit zarr folder, e.g. scenes/train.zarr")
+    l5.set_defaults(handler=_prepare_l5)
+
+
 def _prepare_windows(args: argparse.Namespace) -> int:
     reader = importlib.import_module(f"peft_motion.data.{args.dataset}")
     preset = dict(getattr(reader, "LONG_TERM" if args.term == "long" else "SHORT_TERM"))
     cache_dir = None if args.cache_dir in ("none", "") else args.cache_dir
-    label_keyword = "classes" if args.dataset == "ind" else "labels"  # inD calls its agent types classes
     windows = reader.load_windows(
         args.root,
         scenes=args.scenes,
         cache_dir=cache_dir,
         show_progress=True,
-        **{label_keyword: args.labels},
+        **{args.label_keyword: args.labels},
         **preset,
     )
     print(format_counts(windows.counts()))
@@ -69,6 +75,15 @@ def _prepare_l5(args: argparse.Namespace) -> int:
     print(f"{args.root}: {len(data.scenes)} scenes, {len(data.frames)} frames, {len(data.agents)} agents")
     print("route split (min ego y < -1350 m = lower): " + ", ".join(f"{k} {v}" for k, v in sorted(routes.items())))
     return 0
+
+
+PREPARE_COMMANDS = {
+    "sdd": partial(add_window_prepare, name="sdd", title="Stanford Drone Dataset"),
+    "ind": partial(add_window_prepare, name="ind", title="inD (levelXdata)", label_keyword="classes"),
+    "l5": add_l5_prepare,
+}
+"""Reader name -> the function that adds its `prepare` sub-command. A new reader in ``peft_motion.data`` adds its
+entry here; inD's ``load_windows`` calls the agent types ``classes``."""
 
 
 def _synth(args: argparse.Namespace) -> int:

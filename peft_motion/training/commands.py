@@ -303,9 +303,13 @@ def _evaluate_closed_loop(args, config) -> int:
     from peft_motion.training.config import ConfigError
     from peft_motion.training.experiment import load_model
     from peft_motion.training.l5 import closed_loop_settings
+    from peft_motion.training.registry import DATASETS, dataset_entry
 
-    if config.data.dataset != "l5":
-        raise ConfigError(f"{args.config}: --closed-loop is a Level 5 evaluation (data.dataset: l5)")
+    if not dataset_entry(config.data.dataset).closed_loop:
+        closed_loop = [name for name, entry in DATASETS.items() if entry.closed_loop]
+        raise ConfigError(
+            f"{args.config}: --closed-loop is an evaluation of datasets {closed_loop}, not {config.data.dataset}"
+        )
     model = load_model(config, args.checkpoint)
     data = _data(config)
     overrides = {"start_frame": args.start_frame, "num_steps": args.num_steps, "max_scenes": args.max_scenes}
@@ -390,10 +394,12 @@ def _visualize_attention(args, config, checkpoint: Path) -> int:
     from peft_motion.models.vit_attention import ego_pixel, last_block_attention, plot_attention
     from peft_motion.training.config import ConfigError
     from peft_motion.training.experiment import load_model, pretrained_checkpoint
+    from peft_motion.training.registry import MODEL_TYPES, model_entry
     from peft_motion.viz import save_figure
 
-    if config.data.dataset != "l5":
-        raise ConfigError(f"--attention is for the Level 5 ViT planner, not {config.data.dataset}")
+    if not model_entry(config.model.type).attention_maps:
+        planners = [name for name, entry in MODEL_TYPES.items() if entry.attention_maps]
+        raise ConfigError(f"--attention draws the attention maps of model types {planners}, not {config.model.type}")
     data = _data(config)
     dataset = getattr(data, args.split)
     models = {"base": load_model(config, args.base or pretrained_checkpoint(config))}

@@ -14,6 +14,7 @@ import os
 import re
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,8 +22,11 @@ from typing import Any
 import yaml
 
 from peft_motion.adaptation import METHODS as ADAPTATION_METHODS
-from peft_motion.errors import OutputDirError, PeftMotionError
+from peft_motion.deprecation import moved_names
+from peft_motion.errors import ConfigError, OutputDirError
 from peft_motion.precision import PRECISIONS
+from peft_motion.tasks import task_named
+from peft_motion.training.registry import DATASET_SECTIONS, DATASETS, MODEL_TYPES, model_entry
 from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 
 
@@ -52,18 +56,6 @@ LR_SCHEDULES = ("constant", "step", "one_cycle")
 """``constant`` (inD), ``step`` (MultiStepLR, SDD: ×gamma after the milestone epochs), ``one_cycle`` (Level 5)."""
 VALIDATION_METRICS = ("ade", "fde")
 """What the per-epoch validation measures: whole trajectories (``ade``, the authors') or the sampled goals only."""
-MODEL_TYPES = ("ynet", "ynet_mod", "vit_planner")
-GROUP_FAMILIES = {"ynet": "ynet", "ynet_mod": "ynet_mod", "vit_planner": "vit"}
-"""Model type -> its family of MoSA group presets (``peft_motion.tuners.mosa.presets.GROUP_PATTERNS``)."""
-DATASETS = ("sdd", "sdd_trajnet", "synthetic", "ind", "l5")
-"""``sdd``, ``sdd_trajnet`` (the TrajNet split's track files), ``ind``, ``l5``: the real layouts (DATASETS.md);
-``synthetic``: the generated world, SDD layout."""
-GROUP_ALIASES = {"S": "scene", "A": "agent", "F": "fusion"}
-"""The paper's Y-Net-Mod table names encoder groups by letter: S(cene), A(gent motion), F(usion)."""
-
-
-class ConfigError(PeftMotionError, ValueError):
-    """A config file (or what it names) cannot be used; the message names the file, the field and the fix."""
 
 
 @dataclass
@@ -223,7 +215,8 @@ class ExperimentConfig:
     @property
     def data_root(self) -> Path:
         """``data.root``; for real datasets ``$PEFT_MOTION_DATA_ROOT`` overrides it (not for the generated world)."""
-        override = os.environ.get(DATA_ROOT_ENV) if self.data.dataset != "synthetic" else None
+        entry = DATASETS.get(self.data.dataset)
+        override = os.environ.get(DATA_ROOT_ENV) if entry is None or entry.environment_root else None
         if not override:
             return Path(self.data.root).expanduser().resolve()
         override = Path(override).expanduser().resolve()
@@ -266,12 +259,13 @@ def normalise_groups(groups, path: Path, field_name: str, model_type: str) -> li
     """Group names from a list or an ``S+F``-style string, checked against the model's group presets."""
     if isinstance(groups, str):
         groups = groups.replace("+", ",").split(",")
-    names = [GROUP_ALIASES.get(str(g).strip(), str(g).strip()) for g in groups]
-    presets = GROUP_PATTERNS[GROUP_FAMILIES[model_type]]
+    entry = model_entry(model_type)
+    names = [entry.group_aliases.get(str(g).strip(), str(g).strip()) for g in groups]
+    presets = GROUP_PATTERNS[entry.group_family]
     patterns = [re.escape(key).replace(re.escape("{N}"), r"\d+") for key in presets]
     unknown = [g for g in names if not any(re.fullmatch(p, g) for p in patterns)]
     if unknown or not names:
-        valid = sorted(presets) + (["S", "A", "F"] if model_type == "ynet_mod" else [])
+        valid = sorted(presets) + list(entry.group_aliases)
         raise _fail(path, field_name, f"unknown groups {unknown or groups} for {model_type}; valid: {valid}")
     return names
 
@@ -449,7 +443,8 @@ def load_experiment_config(path: str | os.PathLike, overrides: dict | None = Non
     if model.type not in MODEL_TYPES:
         raise _fail(path, "model.type", f"expected one of {list(MODEL_TYPES)}, got {model.type!r}")
     adapt_raw = dict(raw.get("adapt") or {})
-    pretrain_only = not (raw.get("data") or {}).get("target") and (raw.get("data") or {}).get("dataset") != "l5"
+    dataset = DATASETS.get((raw.get("data") or {}).get("dataset", DataConfig.dataset))
+    pretrain_only = not (raw.get("data") or {}).get("target") and not (dataset and dataset.needs_target)
     methods = _methods(adapt_raw.pop("methods", None), path, model.type, pretrain_only)
     config = ExperimentConfig(
         name=str(raw.get("name") or path.stem),
@@ -608,8 +603,8 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
             raise _fail(
                 path, "data.split_seeds", f"expected distinct seeds, got {list(seeds)} (a repeat is one split)"
             )
-        if data.dataset == "l5":
-            raise _fail(path, "data.split_seeds", "Level 5 splits are set by the route selections; remove it")
+        if not DATASETS[data.dataset].resplit:
+            raise _fail(path, "data.split_seeds", f"{data.dataset} splits are set by its selections; remove it")
         data.split_seeds = seeds
     if data.target_test is not None:
         data.target_test = _number(path, "data.target_test", data.target_test, low=0)
@@ -649,13 +644,10 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
 
 def _check_model_overrides(config: ExperimentConfig) -> None:
     """Unknown ``model.overrides`` keys (a typo such as ``encoder_chanels``) are errors, not config attributes."""
-    from peft_motion.models.vit_l5 import ViTPlannerConfig
-    from peft_motion.models.ynet import YNetConfig, YNetModConfig
-
     model = config.model
     if not isinstance(model.overrides, dict):
         raise _fail(config.path, "model.overrides", f"expected a mapping, got {model.overrides!r}")
-    config_cls = {"ynet": YNetConfig, "ynet_mod": YNetModConfig, "vit_planner": ViTPlannerConfig}[model.type]
+    config_cls = MODEL_TYPES[model.type].config_class
     known = set(config_cls().to_dict())
     unknown = sorted(set(model.overrides) - known)
     if unknown:
@@ -671,7 +663,7 @@ def _check_model_overrides(config: ExperimentConfig) -> None:
 
 def _check_method_options(config: ExperimentConfig) -> None:
     """Each method's options must build its config (MoSA: ``MoSAConfig``, PA: ``ParallelConfig``) or be empty."""
-    from peft_motion import MoSAConfig, ParallelConfig
+    from peft_motion.tuners import MoSAConfig, ParallelConfig
 
     for spec in config.adapt.methods:
         where = f"adapt.methods.{spec.name}"
@@ -695,19 +687,30 @@ def _check_method_options(config: ExperimentConfig) -> None:
 
 
 def _check_dataset_and_model(config: ExperimentConfig) -> None:
-    """Level 5 goes with the ViT planner (one prediction: K = 1) and the heatmap datasets with Y-Net."""
+    """The dataset and the model serve the same task (``peft_motion.tasks``; Level 5 data with the ViT planner, the
+    heatmap datasets with Y-Net), K fits the task's model, the ``data`` sections set are the dataset's own, and the
+    dataset's own check passes."""
     path, data, model = config.path, config.data, config.model
-    if (data.dataset == "l5") != (model.type == "vit_planner"):
+    dataset, model_type = DATASETS[data.dataset], MODEL_TYPES[model.type]
+    if dataset.task != model_type.task:
+        fitting = [name for name, entry in MODEL_TYPES.items() if entry.task == dataset.task]
         raise _fail(
             path,
             "model.type",
-            f"{model.type!r} does not fit data.dataset {data.dataset!r}: Level 5 data goes with vit_planner, "
-            "the other datasets with ynet / ynet_mod",
+            f"{model.type!r} does not fit data.dataset {data.dataset!r}: {dataset.label or dataset.name} data goes "
+            f"with {' / '.join(fitting)} (the {dataset.task} task)",
         )
-    if data.dataset == "l5" and config.evaluation.num_samples != 1:
-        raise _fail(path, "evaluation.num_samples", "the ViT planner predicts one trajectory: set it to 1")
-    if data.dataset != "l5" and (data.validation or data.test or data.raster):
-        raise _fail(path, "data", "validation, test and raster are Level 5 selections (dataset: l5)")
+    task = task_named(dataset.task)
+    if task.samples is not None and config.evaluation.num_samples != task.samples:
+        raise _fail(
+            path, "evaluation.num_samples", f"the {model.type} model makes {task.samples} forecast(s): set it to that"
+        )
+    foreign = [name for name in DATASET_SECTIONS if getattr(data, name) and name not in dataset.sections]
+    if foreign:
+        readers = [name for name, entry in DATASETS.items() if set(foreign) <= set(entry.sections)]
+        raise _fail(path, "data", f"{', '.join(foreign)}: selections of datasets {readers}, not of {data.dataset}")
+    if dataset.check is not None:
+        dataset.check(config)
 
 
 def check_n_target(config: ExperimentConfig, num_target_train: int) -> None:
@@ -755,3 +758,20 @@ def check_checkpoint_fits(checkpoint: str | os.PathLike, expected_config) -> Non
     if mismatched:
         details = ", ".join(f"{key}: checkpoint {got!r} vs config {want!r}" for key, (got, want) in mismatched.items())
         raise ConfigError(f"{checkpoint}: the checkpoint does not fit the experiment's model ({details})")
+
+
+_moved = moved_names(__name__, {"GROUP_ALIASES": "peft_motion.training.model_types.YNET_MOD_GROUP_ALIASES"})
+
+
+def __getattr__(name: str):
+    """The moved tables: ``GROUP_ALIASES`` (now the ``ynet_mod`` model type's) and ``GROUP_FAMILIES`` (now each
+    model type's ``group_family``, ``training.registry.MODEL_TYPES``), with a ``DeprecationWarning``."""
+    if name != "GROUP_FAMILIES":
+        return _moved(name)
+    warnings.warn(
+        f"{__name__}.GROUP_FAMILIES moved to peft_motion.training.registry.MODEL_TYPES[type].group_family; the old "
+        "name is removed in the next release",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return {model_type: entry.group_family for model_type, entry in MODEL_TYPES.items()}

@@ -19,18 +19,28 @@ import importlib
 import sys
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from peft_motion.errors import DataError
+from peft_motion.tasks import HEATMAP
 from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
+from peft_motion.training.registry import DatasetEntry, dataset_entry, register_dataset
 
 
-__all__ = ["ExperimentData", "build_experiment_data", "ensure_synthetic_world"]
+__all__ = [
+    "WINDOW_READERS",
+    "ExperimentData",
+    "WindowReader",
+    "build_experiment_data",
+    "build_window_data",
+    "ensure_synthetic_world",
+    "register_window_dataset",
+]
 
-_SELECTION_KEYS = {"split", "scenes", "exclude_scenes", "labels", "speed", "min_avg_speed", "recordings"}
+_SELECTION_KEYS = {"split", "scenes", "exclude_scenes", "labels", "speed", "min_avg_speed"}
 
 
 @dataclass
@@ -92,14 +102,16 @@ def ensure_synthetic_world(config: ExperimentConfig) -> Path:
 
 @dataclass(frozen=True)
 class WindowReader:
-    """How the heatmap protocol reads one dataset: one entry of :data:`WINDOW_READERS`.
+    """How the heatmap protocol reads one trajectory dataset: the part of its :class:`DatasetEntry` that
+    :func:`build_window_data` asks (one entry of :data:`WINDOW_READERS`).
 
-    ``module`` (in ``peft_motion.data``) has ``load_windows`` and the ``SHORT_TERM`` / ``LONG_TERM`` horizons;
-    ``root(config)`` is the folder it loads (checked: a ``ConfigError`` otherwise); ``load(config, root, horizon)``
-    returns the windows; ``scene_file(config, root, scene_id, kind)`` the mask or image of a scene; ``splits(root)``,
-    for a dataset with a predefined split, ``{split: [scene ids]}`` (the ``split`` key of a selection);
-    ``check_masks(config, root, sources)``, where scene images exist beside the masks, refuses a mask whose size
-    differs from its image's.
+    ``module`` (a module path, e.g. ``peft_motion.data.sdd``) has ``load_windows`` and the ``SHORT_TERM`` (and,
+    where the dataset has it, ``LONG_TERM``) horizon; ``root(config)`` is the folder it loads (checked: a
+    ``ConfigError`` otherwise); ``scene_file(config, root, scene_id, kind)`` the mask or image of a scene;
+    ``splits(root)``, for a dataset with a predefined split, ``{split: [scene ids]}`` (the ``split`` key of a
+    selection); ``check_masks(config, root, sources)``, where scene images exist beside the masks, refuses a mask
+    whose size differs from its image's. ``filters`` adds selection keys of its own (key -> ``(windows, value) ->
+    boolean mask``, e.g. inD's ``recordings``); ``missing_masks`` is the hint when scene masks are missing.
     """
 
     module: str
@@ -107,20 +119,26 @@ class WindowReader:
     scene_file: Callable
     splits: Callable | None = None
     check_masks: Callable | None = None
+    filters: dict = field(default_factory=dict)
+    missing_masks: str = "or set data.missing_scene_maps: skip to leave those scenes out"
 
     @property
     def reader(self):
-        return importlib.import_module(f"peft_motion.data.{self.module}")
+        return importlib.import_module(self.module)
 
     def load(self, root: Path, horizon: dict):
         return self.reader.load_windows(root, step=horizon["step"], window=horizon["window"], stride=horizon["stride"])
 
 
-def _sdd_root(config: ExperimentConfig) -> Path:
-    root = ensure_synthetic_world(config) if config.data.dataset == "synthetic" else config.data_root
+def _sdd_root(config: ExperimentConfig, root: Path | None = None) -> Path:
+    root = config.data_root if root is None else root
     if not (root / "annotations").is_dir():
         raise ConfigError(f"{config.path}: field 'data.root': no SDD annotations/ folder under {root}")
     return root
+
+
+def _synthetic_root(config: ExperimentConfig) -> Path:
+    return _sdd_root(config, ensure_synthetic_world(config))
 
 
 def _checked_root(finder: str):
@@ -206,15 +224,22 @@ def _trajnet_splits(root: Path) -> dict:
     return trajnet.split_scenes(root)
 
 
-WINDOW_READERS = {
-    "sdd": WindowReader("sdd", _sdd_root, _sdd_scene_file, check_masks=_check_sdd_mask_sizes),
-    "synthetic": WindowReader("sdd", _sdd_root, _sdd_scene_file, check_masks=_check_sdd_mask_sizes),
-    "ind": WindowReader("ind", _checked_root("ind.find_recordings"), _ind_scene_file),
-    "sdd_trajnet": WindowReader(
-        "trajnet", _checked_root("trajnet.find_track_files"), _trajnet_scene_file, _trajnet_splits
-    ),
-}
-"""``data.dataset`` → its :class:`WindowReader`. A new trajectory dataset is one reader module plus one entry here."""
+def _ind_recordings(windows, recordings) -> np.ndarray:
+    from peft_motion.data.ind import split_track_id
+
+    return np.isin(split_track_id(windows.track_id)[0], [int(recording) for recording in recordings])
+
+
+WINDOW_READERS: dict[str, WindowReader] = {}
+"""``data.dataset`` → its :class:`WindowReader`, for the datasets registered by :func:`register_window_dataset`."""
+
+
+def register_window_dataset(name: str, reader: WindowReader, label: str = "", **entry) -> DatasetEntry:
+    """Register a trajectory dataset read through ``reader`` as a heatmap-task :class:`DatasetEntry` (built by
+    :func:`build_window_data`); ``entry`` passes the entry's other fields (``environment_root``, ``resplit``…)."""
+    registered = register_dataset(DatasetEntry(name, HEATMAP.name, build_window_data, label, **entry))
+    WINDOW_READERS[name] = reader
+    return registered
 
 
 def _entry(config: ExperimentConfig) -> WindowReader:
@@ -227,10 +252,12 @@ def _entry(config: ExperimentConfig) -> WindowReader:
 
 
 def _selection(windows, selection: dict, config: ExperimentConfig, name: str, root: Path) -> np.ndarray:
-    unknown = sorted(set(selection) - _SELECTION_KEYS)
+    filters = _entry(config).filters
+    unknown = sorted(set(selection) - _SELECTION_KEYS - set(filters))
     if unknown:
         raise ConfigError(
-            f"{config.path}: field 'data.{name}': unknown keys {unknown}; valid: {sorted(_SELECTION_KEYS)}"
+            f"{config.path}: field 'data.{name}': unknown keys {unknown} for {config.data.dataset}; valid: "
+            f"{sorted(_SELECTION_KEYS | set(filters))}"
         )
     absent = sorted(set(selection.get("labels") or ()) - set(windows.label.tolist()))
     if absent:
@@ -266,13 +293,9 @@ def _selection(windows, selection: dict, config: ExperimentConfig, name: str, ro
         mask &= (windows.avg_speed >= low) & (windows.avg_speed < high)
     if selection.get("min_avg_speed") is not None:
         mask &= windows.avg_speed >= float(selection["min_avg_speed"])
-    if selection.get("recordings"):
-        if config.data.dataset != "ind":
-            raise ConfigError(f"{config.path}: field 'data.{name}.recordings': only inD data has recordings")
-        from peft_motion.data.ind import split_track_id
-
-        wanted = [int(recording) for recording in selection["recordings"]]
-        mask &= np.isin(split_track_id(windows.track_id)[0], wanted)
+    for key, keep in filters.items():
+        if selection.get(key):
+            mask &= keep(windows, selection[key])
     ids = np.flatnonzero(mask)
     if not len(ids):
         raise ConfigError(f"{config.path}: field 'data.{name}': no windows match {selection} under {config.data_root}")
@@ -320,14 +343,9 @@ def _scene_sources(config: ExperimentConfig, root: Path, scene_ids: list[str], k
     sources = {sid: entry.scene_file(config, root, sid, kind) for sid in scene_ids}
     missing = sorted(sid for sid, path in sources.items() if not path.is_file())
     if missing:
-        hint = (
-            "; real inD ships no masks: set data.segmentation to a segmentation checkpoint (e.g. the authors' "
-            "inD_segmentation.pth) to segment the XX_background.png images, or provide the masks"
-            if kind == "mask" and config.data.dataset == "ind"
-            else "; or set data.missing_scene_maps: skip to leave those scenes out"
-        )
+        hint = entry.missing_masks if kind == "mask" else WindowReader.missing_masks
         raise ConfigError(
-            f"{config.path}: no scene {kind} for {missing} under {root} (expected {sources[missing[0]]}){hint}"
+            f"{config.path}: no scene {kind} for {missing} under {root} (expected {sources[missing[0]]}); {hint}"
         )
     return sources
 
@@ -369,27 +387,25 @@ def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resi
     )
 
 
-def build_experiment_data(
-    config: ExperimentConfig, model_config, target_split_seed: int | None = None
-) -> ExperimentData:
+def build_experiment_data(config: ExperimentConfig, model_config, target_split_seed: int | None = None):
+    """The experiment's datasets, built by its dataset's registry entry (``training.registry``): the window
+    datasets' :func:`build_window_data`, Level 5's ``training.l5.build_l5_data``, or a plug-in's."""
+    entry = dataset_entry(config.data.dataset)
+    if target_split_seed is not None and not entry.resplit:
+        raise ConfigError(f"{config.path}: field 'data.split_seeds': {entry.name} splits are set by the selections")
+    return entry.build(config, model_config, target_split_seed)
+
+
+def build_window_data(config: ExperimentConfig, model_config, target_split_seed: int | None = None) -> ExperimentData:
     """Load the windows and scene maps and cut the source/target splits; checks N_target fits.
 
     The source split is seeded by ``data.split_seed``; the target's validation/test/pool split by
-    ``target_split_seed`` (one of ``data.split_seeds``) when given, else by ``data.split_seed`` too. Level 5
-    experiments get ``peft_motion.training.l5.L5ExperimentData`` (same attributes) instead; their route split is
-    fixed by the selections, so ``target_split_seed`` must be None.
+    ``target_split_seed`` (one of ``data.split_seeds``) when given, else by ``data.split_seed`` too.
     """
     from peft_motion.data.datasets import TrajectoryCollator
     from peft_motion.data.splits import random_split
 
     data = config.data
-    if data.dataset == "l5":
-        from peft_motion.training.l5 import build_l5_data
-
-        if target_split_seed is not None:
-            raise ConfigError(f"{config.path}: field 'data.split_seeds': Level 5 splits are set by the selections")
-
-        return build_l5_data(config, model_config)
     root = _entry(config).root(config)
     windows = _load_windows(config, root, model_config.obs_len, model_config.pred_len)
     windows = _drop_scenes_without_maps(config, root, windows)
@@ -459,5 +475,34 @@ def _warn_goals_outside(config: ExperimentConfig, name: str, dataset) -> None:
             f"{config.path}: {outside} of {len(dataset.indices)} {name} windows have their true goal outside the "
             f"model's input ({where}): their FDE cannot reach 0 (grow data.crop_size, set data.crop_ahead, or use "
             "data.mode: scene)",
-            stacklevel=3,
+            stacklevel=4,  # the caller of build_experiment_data
         )
+
+
+_SDD = WindowReader("peft_motion.data.sdd", _sdd_root, _sdd_scene_file, check_masks=_check_sdd_mask_sizes)
+register_window_dataset("sdd", _SDD, "SDD")
+register_window_dataset(
+    "synthetic",
+    replace(_SDD, root=_synthetic_root),
+    "the synthetic world's",
+    environment_root=False,
+)
+register_window_dataset(
+    "ind",
+    WindowReader(
+        "peft_motion.data.ind",
+        _checked_root("ind.find_recordings"),
+        _ind_scene_file,
+        filters={"recordings": _ind_recordings},
+        missing_masks="real inD ships no masks: set data.segmentation to a segmentation checkpoint (e.g. the "
+        "authors' inD_segmentation.pth) to segment the XX_background.png images, or provide the masks",
+    ),
+    "inD",
+)
+register_window_dataset(
+    "sdd_trajnet",
+    WindowReader(
+        "peft_motion.data.trajnet", _checked_root("trajnet.find_track_files"), _trajnet_scene_file, _trajnet_splits
+    ),
+    "TrajNet",
+)

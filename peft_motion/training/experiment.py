@@ -19,6 +19,7 @@ from transformers.trainer_utils import get_last_checkpoint
 
 from peft_motion.output import progress_bars
 from peft_motion.training.config import ConfigError, ExperimentConfig, MethodSpec, TrainConfig, check_checkpoint_fits
+from peft_motion.training.registry import MODEL_TYPES, model_entry
 from peft_motion.training.trainer import LearningCurve, MotionTrainer, motion_training_arguments, selection_callbacks
 
 
@@ -38,25 +39,16 @@ __all__ = [
 
 
 def model_config(config: ExperimentConfig):
-    """The model config of the experiment: ``YNetConfig`` / ``YNetModConfig`` (preset + overrides) or
-    ``ViTPlannerConfig`` (overrides)."""
-    from peft_motion.models.vit_l5 import ViTPlannerConfig
-    from peft_motion.models.ynet import YNetConfig, YNetModConfig
-
+    """The model config of the experiment, built by its model type's registry entry (``training.registry``): a
+    preset plus overrides (``YNetConfig`` / ``YNetModConfig``) or the overrides alone (``ViTPlannerConfig``)."""
     try:
-        if config.model.type == "vit_planner":
-            return ViTPlannerConfig(**config.model.overrides)
-        config_class = YNetModConfig if config.model.type == "ynet_mod" else YNetConfig
-        return config_class.from_preset(config.model.preset, **config.model.overrides)
+        return model_entry(config.model.type).build_config(config.model.preset, config.model.overrides)
     except (TypeError, ValueError) as error:
         raise ConfigError(f"{config.path}: field 'model': {error}") from None
 
 
 def _model_class(config: ExperimentConfig):
-    from peft_motion.models.vit_l5 import ViTPlanner
-    from peft_motion.models.ynet import YNet, YNetMod
-
-    return {"ynet": YNet, "ynet_mod": YNetMod, "vit_planner": ViTPlanner}[config.model.type]
+    return model_entry(config.model.type).model_class
 
 
 def new_model(config: ExperimentConfig, seed: int = 1):
@@ -83,8 +75,9 @@ def resolve_checkpoint(value: str | Path) -> Path:
 
 def _authors_model(config: ExperimentConfig, checkpoint: Path):
     """The forecaster of an authors' checkpoint file, with the experiment's model config."""
-    if config.model.type == "vit_planner":
-        raise ConfigError(f"{checkpoint}: a checkpoint file loads as the authors' Y-Net / Y-Net-Mod only")
+    if not model_entry(config.model.type).authors_checkpoint:
+        loadable = [name for name, entry in MODEL_TYPES.items() if entry.authors_checkpoint]
+        raise ConfigError(f"{checkpoint}: a checkpoint file loads as the authors' model types {loadable} only")
     try:
         model = _model_class(config).from_official_checkpoint(checkpoint, config=model_config(config))
     except (RuntimeError, ValueError, OSError, TypeError) as error:
@@ -105,8 +98,7 @@ def load_model(config: ExperimentConfig, checkpoint: str | Path):
     if adapter_config.is_file():
         from peft import PeftModel
 
-        import peft_motion  # noqa: F401  (registers the MoSA / parallel PEFT methods)
-        from peft_motion import zoo
+        from peft_motion import zoo  # importing peft_motion registered the MoSA / parallel PEFT methods
 
         base_path = json.loads(adapter_config.read_text()).get("base_model_name_or_path")
         if base_path and not Path(base_path).exists() and base_path in zoo.list():
@@ -377,7 +369,7 @@ def adapt(
     settings (or any, with ``resume=False``) is moved aside first."""
     from accelerate import PartialState
 
-    from peft_motion import prepare_for_adaptation
+    from peft_motion.adaptation import prepare_for_adaptation
     from peft_motion.training.provenance import adaptation_settings, claim_folder
 
     pretrained = Path(pretrained or pretrained_checkpoint(config))
@@ -441,7 +433,8 @@ def _select_groups(config: ExperimentConfig, data, model, train_windows, options
     """``peft_motion.select_groups`` for a method with ``groups: auto``: its ``selection`` options (popped from
     ``options``), its MoSA options as the adapters' template, the run's training and validation windows (never the
     test set), the adapt batch size (at most the N windows) and the run's seed."""
-    from peft_motion import MoSAConfig, select_groups
+    from peft_motion.tuners import MoSAConfig
+    from peft_motion.tuners.mosa.selection import select_groups
 
     settings = dict(options.pop("selection", None) or {})
     template = {k: v for k, v in options.items() if k not in ("groups", "extra_trainable", "adapter_name")}

@@ -28,8 +28,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from peft_motion.errors import DataError
+from peft_motion.tasks.planner import PLANNER, PLANNER_BATCH_KEYS, collate_planner, open_loop_errors
 from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
+from peft_motion.training.registry import DATASET_SECTIONS, DatasetEntry, register_dataset
 
 
 __all__ = [
@@ -42,35 +43,10 @@ __all__ = [
     "open_loop_errors",
 ]
 
-PLANNER_BATCH_KEYS = ("image", "target_positions", "target_yaws", "target_availabilities", "sample_id")
 _SELECTION_KEYS = {"zarr", "route", "scenes", "frames", "step", "ratio", "closed_loop"}
 _RASTER_KEYS = {"history_num_frames", "raster_size", "pixel_size", "ego_center", "filter_agents_threshold", "semantic"}
 _MAP_KEYS = {"semantic_map", "dataset_meta"}
 _CLOSED_LOOP_KEYS = {"start_frame": 0, "num_steps": None, "batch_size": 8, "max_scenes": None}
-
-
-def open_loop_errors(positions: torch.Tensor, targets: torch.Tensor, availabilities: torch.Tensor):
-    """Per-sample ADE and FDE (B,) of ``positions`` vs ``targets`` (B, T, 2) over the available steps (B, T).
-
-    ADE is the mean L2 error over available steps, FDE the error at the last available one; a sample with no
-    available step is an error (the datasets here keep only frames with a logged future).
-    """
-    if positions.shape != targets.shape or positions.ndim != 3 or positions.shape[-1] != 2:
-        raise DataError(
-            f"positions and targets must be (B, T, 2), got {tuple(positions.shape)} and {tuple(targets.shape)}"
-        )
-    if availabilities.shape != positions.shape[:2]:
-        raise DataError(f"availabilities must be {tuple(positions.shape[:2])}, got {tuple(availabilities.shape)}")
-    available = availabilities > 0
-    counts = available.sum(dim=1)
-    if (counts == 0).any():
-        raise DataError("open_loop_errors: a sample has no available future step")
-    errors = torch.linalg.vector_norm(positions - targets, dim=-1)
-    ade = (errors * available).sum(dim=1) / counts
-    steps = torch.arange(errors.shape[1], device=errors.device)
-    last = torch.where(available, steps, -1).amax(dim=1)
-    fde = errors.gather(1, last[:, None])[:, 0]
-    return ade, fde
 
 
 class PlannerSamples(Dataset):
@@ -90,11 +66,6 @@ class PlannerSamples(Dataset):
         item = self.rasters[int(self.indices[index])]
         item["sample_id"] = torch.tensor(int(self.indices[index]))
         return {key: item[key] for key in PLANNER_BATCH_KEYS}
-
-
-def collate_planner(samples: list[dict]) -> dict[str, torch.Tensor]:
-    """Stack planner samples into a batch."""
-    return {key: torch.stack([sample[key] for sample in samples]) for key in PLANNER_BATCH_KEYS}
 
 
 @dataclass
@@ -318,3 +289,21 @@ def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
         test_rasters=test_rasters,
         closed_loop=closed_loop,
     )
+
+
+def _build(config: ExperimentConfig, planner_config, target_split_seed: int | None = None) -> L5ExperimentData:
+    return build_l5_data(config, planner_config)  # the registry refuses a target split seed (resplit=False)
+
+
+register_dataset(
+    DatasetEntry(
+        "l5",
+        PLANNER.name,
+        _build,
+        "Level 5",
+        resplit=False,
+        sections=DATASET_SECTIONS,
+        needs_target=True,
+        closed_loop=True,
+    )
+)

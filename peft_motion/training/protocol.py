@@ -21,6 +21,7 @@ import torch
 from accelerate import PartialState
 from tqdm.auto import tqdm
 
+from peft_motion.tasks import task_named
 from peft_motion.training.config import ConfigError, ExperimentConfig
 from peft_motion.training.experiment import (
     adapt,
@@ -31,6 +32,7 @@ from peft_motion.training.experiment import (
     pretrained_checkpoint,
 )
 from peft_motion.training.lock import holding_output_dir
+from peft_motion.training.registry import dataset_entry
 from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, write_tables
 
 
@@ -392,10 +394,10 @@ def _table_metrics(records: list[dict], k: int) -> tuple[str, ...]:
 
 
 def _metric_unit(config: ExperimentConfig, metrics: tuple[str, ...]) -> dict[str, str]:
-    """Level 5 errors are metres, open or closed loop; the heatmap datasets' are original pixels."""
-    if config.data.dataset != "l5":
-        return dict.fromkeys(metrics, "original pixels")
-    return {m: "metres, closed loop" if m.startswith("closed_loop_") else "metres, open loop" for m in metrics}
+    """Each column's units, as the dataset's task states them (original pixels; Level 5: metres, open or closed
+    loop)."""
+    task = task_named(dataset_entry(config.data.dataset).task)
+    return {metric: task.unit(metric) for metric in metrics}
 
 
 def _forecasts(model, batch, num_samples: int, seed: int):
@@ -472,10 +474,11 @@ def plot_adaptation(
 def write_plots(config: ExperimentConfig, data, records: list[dict] = ()) -> list[Path]:
     """The benchmark's figures (``<output_dir>/plots``): :func:`plot_adaptation` of each method's run at the largest
     N_target with the first seed (of the first split), where that run's model exists, and :func:`plot_curves` of
-    every method and N_target. No forecast plots for data without scene maps (Level 5) or with
+    every method and N_target. No forecast plots for a task without them (the Level 5 planner's rasters) or with
     ``evaluation.plot_scenes: 0``."""
     paths = plot_curves(config, records)
-    if config.data.dataset == "l5" or not config.evaluation.plot_scenes or not config.adapt.seeds:
+    forecast_plots = task_named(dataset_entry(config.data.dataset).task).forecast_plots
+    if not forecast_plots or not config.evaluation.plot_scenes or not config.adapt.seeds:
         return paths
     seed, split = config.adapt.seeds[0], split_seeds(config)[0]
     for spec in config.adapt.methods:

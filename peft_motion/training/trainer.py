@@ -16,10 +16,11 @@ import torch
 from transformers import EarlyStoppingCallback, PrinterCallback, Trainer, TrainerCallback, TrainingArguments
 
 from peft_motion import memory
-from peft_motion.data.datasets import BATCH_KEYS as _BATCH_KEYS
-from peft_motion.metrics import min_fde_k, topk_displacement_errors
+from peft_motion.deprecation import moved_names
+from peft_motion.metrics import min_fde_k
 from peft_motion.output import progress_bars, warn
 from peft_motion.precision import autocast, resolve_precision
+from peft_motion.tasks import HEATMAP, task_for_batch
 from peft_motion.training.config import BATCHINGS, LR_SCHEDULES, VALIDATION_METRICS
 
 
@@ -34,11 +35,6 @@ __all__ = [
 
 _DEFAULT_OPTIM = TrainingArguments.__dataclass_fields__["optim"].default
 _DEFAULT_SCHEDULE = {"lr_scheduler_type": TrainingArguments.__dataclass_fields__["lr_scheduler_type"].default}
-
-_MODEL_INPUTS = ("scene", "observed_maps")
-_PLANNER_INPUTS = ("image", "target_positions", "target_yaws", "target_availabilities")
-_PLANNER_EVALUATION_KEYS = (*_PLANNER_INPUTS, "sample_id")
-_TRAINING_KEYS = ("scene", "observed_maps", "future")
 
 
 def motion_training_arguments(
@@ -184,7 +180,7 @@ def selection_callbacks(metric: str, window: int, patience: int | None) -> tuple
 class MotionTrainer(Trainer):
     """Trainer for models with ``model(scene, observed_maps, future) -> loss`` and ``model.predict``, and for raster
     planners (``ViTPlanner``: batches with ``image``), which predict one trajectory (``num_samples=1``) scored open
-    loop in metres (``peft_motion.training.l5.open_loop_errors``).
+    loop in metres: what a batch holds and how it is forecast and scored is its task's (``peft_motion.tasks``).
 
     Args:
         num_samples: K, the goals sampled per agent at evaluation (the paper's top-20).
@@ -254,6 +250,7 @@ class MotionTrainer(Trainer):
         self.validation_metric = validation_metric
         self._goals_only = False
         self._checked_batches: set[tuple[str, ...]] = set()
+        self._evaluated_task = HEATMAP  # the task of the last forecast batch: whose errors window_errors computes
         if channels_last is None:
             channels_last = self.args.device.type == "cpu"
         if channels_last and hasattr(self.model, "memory_format"):
@@ -376,24 +373,25 @@ class MotionTrainer(Trainer):
         )
         return self.accelerator.prepare(loader)
 
-    def _check_batch(self, inputs, needed: tuple[str, ...]) -> None:
-        """Once per set of keys: the batch holds ``needed``, else a ``KeyError`` naming the missing keys."""
-        if needed in self._checked_batches:
-            return
-        missing = [key for key in needed if key not in inputs]
-        if missing:
-            raise KeyError(
-                f"MotionTrainer: the batch lacks {missing} (it has {sorted(inputs)}; a forecaster's batch needs "
-                f"{list(_BATCH_KEYS)}, a raster planner's {list(_PLANNER_INPUTS)}). "
-                "peft_motion.data.TrajectoryCollator builds them from TrajectoryDataset items: pass "
-                "data_collator=dataset.collate_fn (for a planner, peft_motion.training.l5.collate_planner)"
-            )
-        self._checked_batches.add(needed)
+    def _task(self, inputs, evaluation: bool = False):
+        """The task of the batch (``peft_motion.tasks``), after checking once per task and stage that the batch holds
+        the keys it reads: a ``KeyError`` naming the missing keys and the collator that builds them otherwise."""
+        task = task_for_batch(inputs)
+        needed = task.evaluation_keys if evaluation else task.training_keys
+        if needed not in self._checked_batches:
+            missing = [key for key in needed if key not in inputs]
+            if missing:
+                raise KeyError(
+                    f"MotionTrainer: the batch lacks {missing} (it has {sorted(inputs)}; a {task.name} batch needs "
+                    f"{list(needed)}); build the batches with {task.collator}"
+                )
+            self._checked_batches.add(needed)
+        return task
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
-        self._check_batch(inputs, _PLANNER_INPUTS if _is_planner_batch(inputs) else _TRAINING_KEYS)
+        task = self._task(inputs)
         with autocast(self.precision, self.args.device.type):
-            outputs = model_outputs(model, inputs)
+            outputs = task.training_forward(model, inputs)
         return (outputs.loss, outputs) if return_outputs else outputs.loss
 
     def train(self, *args, **kwargs):
@@ -436,8 +434,8 @@ class MotionTrainer(Trainer):
         receive these. A goals-only validation (``validation_metric="fde"``) returns ``(goals,)`` as predictions.
         """
         inputs = self._prepare_inputs(inputs)
-        if not prediction_loss_only:
-            self._check_batch(inputs, _PLANNER_EVALUATION_KEYS if _is_planner_batch(inputs) else _BATCH_KEYS)
+        task = self._task(inputs, evaluation=not prediction_loss_only)
+        self._evaluated_task = task
         with torch.no_grad():
             if prediction_loss_only:
                 return self.compute_loss(model, inputs).detach(), None, None
@@ -445,50 +443,20 @@ class MotionTrainer(Trainer):
         outputs = tuple(torch.stack([r[i] for r in rounds], dim=1) for i in range(len(rounds[0])))
         if self.num_rounds == 1:
             outputs = tuple(output[:, 0] for output in outputs)
-        return None, outputs, self._ground_truth(inputs)
+        return None, outputs, task.ground_truth(inputs)
 
     def _forecast_rounds(self, model, inputs) -> list[tuple[torch.Tensor, ...]]:
-        """One ``(trajectories, goals)`` (or ``(goals,)``) per sampling round; the draw-independent part of the
-        forecast (encoder, goal decoder) is computed once for all rounds."""
-        model = self.accelerator.unwrap_model(model)
-        if _is_planner_batch(inputs):
-            if self.num_samples != 1:
-                raise ValueError(
-                    f"a raster planner predicts one trajectory: num_samples must be 1, got {self.num_samples}"
-                )
-            with autocast(self.precision, self.args.device.type):
-                positions = model(image=inputs["image"]).positions.float()[:, None]
-            return [(positions, positions[:, :, -1])] * self.num_rounds  # deterministic: every round is the same
-        # Seeded by (seed, round, first window id): the same draws whatever the batch order or process count.
-        first_seed = self.args.seed * 1_000_003 + int(inputs["sample_id"][0])
-        generators = [
-            torch.Generator(device=inputs["scene"].device).manual_seed(first_seed + round_index * 10_007)
-            for round_index in range(self.num_rounds)
-        ]
-        predictions = model.predict_rounds(
-            **{key: inputs[key] for key in _MODEL_INPUTS},
-            generators=generators,
-            observed=inputs["observed"],
-            num_goals=self.num_samples,
+        """One ``(trajectories, goals)`` (or ``(goals,)``) per sampling round, from the batch's task; the
+        draw-independent part of the forecast (encoder, goal decoder) is computed once for all rounds."""
+        return task_for_batch(inputs).forecast_rounds(
+            self.accelerator.unwrap_model(model),
+            inputs,
+            seed=self.args.seed,
+            num_samples=self.num_samples,
+            num_rounds=self.num_rounds,
             precision=self.precision,
-            with_trajectories=not self._goals_only,
+            goals_only=self._goals_only,
         )
-        if self._goals_only:
-            return [(prediction.goals,) for prediction in predictions]
-        return [(prediction.trajectories, prediction.goals) for prediction in predictions]
-
-    @staticmethod
-    def _ground_truth(inputs) -> tuple[torch.Tensor, ...]:
-        if _is_planner_batch(inputs):
-            future = inputs["target_positions"]
-            scale, availability = (
-                torch.ones(len(future), device=future.device),
-                inputs["target_availabilities"].float(),
-            )
-        else:
-            future = inputs["future"]
-            scale, availability = inputs["pixel_scale"], torch.ones(future.shape[:2], device=future.device)
-        return future, scale, availability, inputs["sample_id"]
 
     def topk_metrics(self, eval_prediction) -> dict[str, float]:
         """Mean over agents, then rounds, of each top-K error in original units (``compute_metrics`` default).
@@ -503,8 +471,6 @@ class MotionTrainer(Trainer):
     def window_errors(self, eval_prediction) -> dict[str, np.ndarray]:
         """Every window's top-K errors in every sampling round: metric name -> ``(N, rounds)`` float64 array in
         original units, rows in the order of ``eval_prediction.label_ids[3]`` (the windows' ``sample_id``)."""
-        from peft_motion.training.l5 import open_loop_errors
-
         future, pixel_scale, availability = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.label_ids[:3])
         if len(eval_prediction.predictions) == 1:  # a goals-only validation
             goals = torch.as_tensor(np.asarray(eval_prediction.predictions[0]))
@@ -517,16 +483,13 @@ class MotionTrainer(Trainer):
             trajectories, goals = (torch.as_tensor(np.asarray(x)) for x in eval_prediction.predictions)
             if trajectories.ndim == 4:  # one round
                 trajectories, goals = trajectories[:, None], goals[:, None]
-            planner = not bool((availability == 1).all())
-            rounds = []
-            for r in range(trajectories.shape[1]):
-                if planner:
-                    ade, fde = open_loop_errors(trajectories[:, r, 0], future, availability)
-                    rounds.append(dict(zip(self.metric_names, (ade, fde, ade, fde))))
-                else:
-                    rounds.append(
-                        topk_displacement_errors(trajectories[:, r], goals[:, r], future, pixel_scale=pixel_scale)
-                    )
+            task = self._evaluated_task
+            rounds = [
+                task.round_errors(
+                    trajectories[:, r], goals[:, r], future, pixel_scale, availability, self.metric_names
+                )
+                for r in range(trajectories.shape[1])
+            ]
         return {
             name: np.stack([torch.as_tensor(errors[name]).double().numpy() for errors in rounds], axis=1)
             for name in rounds[0]
@@ -586,13 +549,4 @@ def load_adapters(model, folder) -> None:
         model.load_adapter(path, adapter_name=name)  # an existing adapter: its weights only
 
 
-def _is_planner_batch(inputs) -> bool:
-    return "image" in inputs
-
-
-def model_outputs(model, inputs: dict):
-    """The model's training forward on a collated batch (its ``loss`` set): the planner's inputs for a Level 5
-    batch, ``scene``/``observed_maps``/``future`` for a Y-Net batch."""
-    if _is_planner_batch(inputs):
-        return model(**{key: inputs[key] for key in _PLANNER_INPUTS})
-    return model(scene=inputs["scene"], observed_maps=inputs["observed_maps"], future=inputs["future"])
+__getattr__ = moved_names(__name__, {"model_outputs": "peft_motion.tasks.training_forward"})

@@ -83,10 +83,11 @@ class GroupSelection:
 
 
 def default_loss(model: nn.Module, batch: dict) -> torch.Tensor:
-    """The loss :class:`~peft_motion.training.MotionTrainer` trains on, for a collated batch."""
-    from peft_motion.training.trainer import model_outputs
+    """The loss :class:`~peft_motion.training.MotionTrainer` trains on, for a collated batch (its task's training
+    forward, :mod:`peft_motion.tasks`)."""
+    from peft_motion.tasks import training_forward
 
-    return model_outputs(model, batch).loss
+    return training_forward(model, batch).loss
 
 
 def _to_device(batch, device: torch.device):
