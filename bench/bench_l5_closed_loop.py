@@ -27,7 +27,7 @@ import torch
 from peft_motion.data.l5 import L5RasterDataset, open_zarr
 from peft_motion.data.l5_map import SemanticRasterizer, load_semantic_map, world_to_ecef_at, write_semantic_map
 from peft_motion.models.vit_l5 import ViTPlanner, ViTPlannerConfig
-from peft_motion.training.closed_loop import closed_loop_unroll
+from peft_motion.training.datasets.closed_loop import closed_loop_unroll
 
 
 DEFAULT_ROOT = Path(os.environ.get("PEFT_MOTION_DATA_ROOT", Path(__file__).resolve().parents[2] / "shared" / "data"))

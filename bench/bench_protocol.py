@@ -1,6 +1,6 @@
 """Where one adaptation run of the paper's protocol spends its time, phase by phase, before and after a change.
 
-Runs ``peft_motion.training.experiment.adapt`` (one method, one N_target, one seed: train, validate each epoch,
+Runs ``peft_motion.training.benchmark.experiment.adapt`` (one method, one N_target, one seed: train, validate each epoch,
 early stop, test) from an experiment YAML and splits its wall time into exclusive phases:
 
 - ``training``: ``MotionTrainer.training_step`` (forward, backward; the optimizer step is in ``other``),
@@ -34,9 +34,9 @@ from pathlib import Path
 import torch
 
 from peft_motion.data.datasets import TrajectoryCollator, TrajectoryDataset
-from peft_motion.training.config import load_experiment_config
-from peft_motion.training.data import build_experiment_data
-from peft_motion.training.experiment import adapt, model_config, pretrained_checkpoint
+from peft_motion.training.benchmark.experiment import adapt, model_config, pretrained_checkpoint
+from peft_motion.training.datasets.windows import build_experiment_data
+from peft_motion.training.schema.config import load_experiment_config
 from peft_motion.training.trainer import MotionTrainer
 
 

@@ -7,7 +7,7 @@
 # (+ all biases) 3e-3. Validation on lower scenes 1000-1999 of validate.zarr, test on lower scenes 0-999.
 #
 # Evaluation: closed loop as the authors (l5kit's ClosedLoopSimulator / ClosedLoopEvaluator semantics, re-done in
-# peft_motion.training.closed_loop): the ego is driven by the planner through each whole test scene while the
+# peft_motion.training.datasets.closed_loop): the ego is driven by the planner through each whole test scene while the
 # other agents replay the log; closed_loop_ade / _fde (metres, per-frame L2 to the logged ego) and the counts of
 # scenes failing l5kit's default validators (displacement 30 m, distance to the reference trajectory 4 m, front /
 # rear / side collisions, off-road with the map) go into each run's metrics beside the open-loop ADE / FDE of the

@@ -1,10 +1,13 @@
-"""Names that moved: a module keeps answering for them for one release, with a ``DeprecationWarning``."""
+"""Names and modules that moved: the old ones keep answering for one release, with a ``DeprecationWarning``."""
 
 import importlib
+import importlib.abc
+import importlib.util
+import sys
 import warnings
 
 
-__all__ = ["moved_names"]
+__all__ = ["moved_modules", "moved_names"]
 
 
 def moved_names(module: str, names: dict[str, str]):
@@ -23,3 +26,34 @@ def moved_names(module: str, names: dict[str, str]):
         return getattr(importlib.import_module(target_module), attribute)
 
     return __getattr__
+
+
+class _MovedModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Imports of a moved module's old path give the module at its new path (the same object, so that attribute
+    patches and ``isinstance`` checks agree), with a ``DeprecationWarning``."""
+
+    def __init__(self, moves: dict[str, str]):
+        self.moves = moves
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname not in self.moves:
+            return None
+        return importlib.util.spec_from_loader(fullname, self)
+
+    def create_module(self, spec):
+        warnings.warn(
+            f"module {spec.name} moved to {self.moves[spec.name]}; the old path is removed in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        module = importlib.import_module(self.moves[spec.name])
+        self._original = module.__spec__, module.__loader__
+        return module
+
+    def exec_module(self, module):
+        module.__spec__, module.__loader__ = self._original  # the import system set the old path's; restore
+
+
+def moved_modules(moves: dict[str, str]) -> None:
+    """Keep the old module paths of ``moves`` (old -> new, absolute) importable for one release."""
+    sys.meta_path.append(_MovedModules(moves))

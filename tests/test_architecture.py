@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import peft_motion
-from peft_motion.training.registry import DATASETS, MODEL_TYPES
+from peft_motion.training.schema.registry import DATASETS, MODEL_TYPES
 
 
 PACKAGE = Path(peft_motion.__file__).parent
@@ -22,22 +22,21 @@ LAYERS = (
     ("tuners", ("tuners",)),
     ("adaptation", ("adaptation",)),
     (
-        "training utilities",
+        "training leaves",
         (
-            "training.registry",
-            "training.lock",
-            "training.statistics",
-            "training.provenance",
-            "training.closed_loop",
-            "training.closed_loop_metrics",
+            "training.schema.registry",
+            "training.datasets.closed_loop",
+            "training.datasets.closed_loop_metrics",
+            "training.benchmark.lock",
+            "training.benchmark.provenance",
+            "training.benchmark.statistics",
         ),
     ),
-    ("schema", ("training.config",)),
-    ("plug-ins", ("training.data", "training.l5", "training.model_types")),
+    ("schema", ("training.schema",)),
+    ("data assembly", ("training.datasets",)),
     ("trainer", ("training.trainer",)),
-    ("experiment steps", ("training.experiment",)),
-    ("protocol and tables", ("training.results", "training.protocol")),
-    ("commands", ("training.commands", "training", "cli", "")),
+    ("benchmark", ("training.benchmark",)),
+    ("front ends", ("training.commands", "training", "cli", "")),
 )
 """Lowest first; a module belongs to the layer of its longest matching prefix (``""`` is the package itself,
 ``training`` the training package's ``__init__``, which imports its plug-ins so that they register)."""
@@ -154,6 +153,7 @@ def test_the_checks_can_fail():
     """A circle and an upward import are found in a graph that has them."""
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     assert layer_of("training.trainer") > layer_of("tuners.mosa.selection")
+    assert layer_of("training.schema.config") > layer_of("training.schema.registry")
     assert layer_of("models.ynet.official") == layer_of("models")
 
 

@@ -2,7 +2,7 @@
 
 Batches are :func:`collate_planner`'s (:data:`PLANNER_BATCH_KEYS`); the planner predicts one trajectory
 (K = 1), scored open loop in metres over the available future steps (:func:`open_loop_errors`). Closed-loop
-metrics (``peft_motion.training.closed_loop``) are columns of their own, also in metres.
+metrics (``peft_motion.training.datasets.closed_loop``) are columns of their own, also in metres.
 """
 
 from __future__ import annotations

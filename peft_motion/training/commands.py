@@ -1,6 +1,6 @@
 """``peft-motion pretrain | adapt | evaluate | visualize | benchmark | demo``: the training commands of the CLI.
 
-Each command loads and validates an experiment YAML (``peft_motion.training.config``), builds its data,
+Each command loads and validates an experiment YAML (``peft_motion.training.schema.config``), builds its data,
 calls the library and prints where the results went. The heavy imports happen when a command runs.
 """
 
@@ -166,7 +166,7 @@ def _add_config(parser) -> None:
 
 
 def _load(args, **overrides):
-    from peft_motion.training.config import check_output_dir, load_experiment_config, parse_setting
+    from peft_motion.training.schema.config import check_output_dir, load_experiment_config, parse_setting
 
     for setting in getattr(args, "settings", ()):
         overrides = parse_setting(setting, overrides)
@@ -189,14 +189,14 @@ def _given(**options) -> dict:
 
 
 def _data(config):
-    from peft_motion.training.data import build_experiment_data
-    from peft_motion.training.experiment import model_config
+    from peft_motion.training.benchmark.experiment import model_config
+    from peft_motion.training.datasets.windows import build_experiment_data
 
     return build_experiment_data(config, model_config(config))
 
 
 def _pretrain(args) -> int:
-    from peft_motion.training.experiment import pretrain
+    from peft_motion.training.benchmark.experiment import pretrain
 
     config = _load(args, pretrain=_given(augment=args.augment, epochs=args.epochs))
     final = pretrain(config, _data(config))
@@ -207,8 +207,8 @@ def _pretrain(args) -> int:
 def _adapt(args) -> int:
     from dataclasses import replace
 
-    from peft_motion.training.config import ConfigError, normalise_groups
-    from peft_motion.training.experiment import adapt, load_model, pretrained_checkpoint, resolve_checkpoint
+    from peft_motion.training.benchmark.experiment import adapt, load_model, pretrained_checkpoint, resolve_checkpoint
+    from peft_motion.training.schema.config import ConfigError, normalise_groups
 
     config = _load(args, adapt=_given(epochs=args.epochs, max_steps=args.max_steps))
     spec = config.method(args.method)
@@ -235,14 +235,14 @@ def _adapt(args) -> int:
 
 def _evaluate(args) -> int:
     from peft_motion.data.cache import save_json
-    from peft_motion.training.config import ConfigError
-    from peft_motion.training.experiment import (
+    from peft_motion.training.benchmark.experiment import (
         evaluate,
         evaluation_trainer,
         load_model,
         resolve_checkpoint,
         with_ttst,
     )
+    from peft_motion.training.schema.config import ConfigError
 
     config = _load(args)
     if args.precision:
@@ -299,11 +299,11 @@ def _evaluate(args) -> int:
 def _evaluate_closed_loop(args, config) -> int:
     """``evaluate --closed-loop``: the aggregate and per-scene rows as JSON, the table as Markdown beside it."""
     from peft_motion.data.cache import save_json
-    from peft_motion.training.closed_loop_metrics import aggregate_closed_loop, closed_loop_table
-    from peft_motion.training.config import ConfigError
-    from peft_motion.training.experiment import load_model
-    from peft_motion.training.l5 import closed_loop_settings
-    from peft_motion.training.registry import DATASETS, dataset_entry
+    from peft_motion.training.benchmark.experiment import load_model
+    from peft_motion.training.datasets.closed_loop_metrics import aggregate_closed_loop, closed_loop_table
+    from peft_motion.training.datasets.level5 import closed_loop_settings
+    from peft_motion.training.schema.config import ConfigError
+    from peft_motion.training.schema.registry import DATASETS, dataset_entry
 
     if not dataset_entry(config.data.dataset).closed_loop:
         closed_loop = [name for name, entry in DATASETS.items() if entry.closed_loop]
@@ -357,9 +357,9 @@ def run_label(checkpoint: Path) -> str:
 
 
 def _visualize(args) -> int:
-    from peft_motion.training.config import ConfigError
-    from peft_motion.training.experiment import resolve_checkpoint
-    from peft_motion.training.protocol import plot_adaptation
+    from peft_motion.training.benchmark.experiment import resolve_checkpoint
+    from peft_motion.training.benchmark.protocol import plot_adaptation
+    from peft_motion.training.schema.config import ConfigError
 
     config = _load(args)
     checkpoint = resolve_checkpoint(args.checkpoint)
@@ -392,9 +392,9 @@ def _visualize_attention(args, config, checkpoint: Path) -> int:
     import matplotlib.pyplot as plt
 
     from peft_motion.models.vit_attention import ego_pixel, last_block_attention, plot_attention
-    from peft_motion.training.config import ConfigError
-    from peft_motion.training.experiment import load_model, pretrained_checkpoint
-    from peft_motion.training.registry import MODEL_TYPES, model_entry
+    from peft_motion.training.benchmark.experiment import load_model, pretrained_checkpoint
+    from peft_motion.training.schema.config import ConfigError
+    from peft_motion.training.schema.registry import MODEL_TYPES, model_entry
     from peft_motion.viz import save_figure
 
     if not model_entry(config.model.type).attention_maps:
@@ -423,7 +423,7 @@ def _visualize_attention(args, config, checkpoint: Path) -> int:
 
 
 def _benchmark(args) -> int:
-    from peft_motion.training.protocol import run_benchmark
+    from peft_motion.training.benchmark.protocol import run_benchmark
 
     config = _load(args)
     if args.seeds is not None:
@@ -450,7 +450,7 @@ def _print_benchmark(result) -> None:
 
 
 def _demo(args) -> int:
-    from peft_motion.training.protocol import run_benchmark
+    from peft_motion.training.benchmark.protocol import run_benchmark
 
     start = time.perf_counter()
     config = _load(args)

@@ -21,7 +21,7 @@ from peft_motion.metrics import min_fde_k
 from peft_motion.output import progress_bars, warn
 from peft_motion.precision import autocast, resolve_precision
 from peft_motion.tasks import HEATMAP, task_for_batch
-from peft_motion.training.config import BATCHINGS, LR_SCHEDULES, VALIDATION_METRICS
+from peft_motion.training.schema.config import BATCHINGS, LR_SCHEDULES, VALIDATION_METRICS
 
 
 __all__ = [

@@ -16,8 +16,8 @@ from test_l5_map import ORIGIN
 
 from peft_motion.data.l5 import EGO_EXTENT, L5RasterDataset
 from peft_motion.data.l5_map import SemanticRasterizer, load_semantic_map, world_to_ecef_at, write_semantic_map
-from peft_motion.training.closed_loop import closed_loop_unroll, detect_collision
-from peft_motion.training.closed_loop_metrics import aggregate_closed_loop, closed_loop_table, scene_metrics
+from peft_motion.training.datasets.closed_loop import closed_loop_unroll, detect_collision
+from peft_motion.training.datasets.closed_loop_metrics import aggregate_closed_loop, closed_loop_table, scene_metrics
 
 
 SPEED = 1.0

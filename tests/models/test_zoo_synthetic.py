@@ -16,9 +16,9 @@ ENTRY = REPO / "model_zoo" / "ynet_synthetic_demo"
 def test_demo_base_beats_constant_velocity_by_30_percent_on_held_out_pedestrians(tmp_path, monkeypatch):
     import yaml
 
-    from peft_motion.training.config import load_experiment_config
-    from peft_motion.training.data import build_experiment_data
-    from peft_motion.training.experiment import evaluate, evaluation_trainer, model_config
+    from peft_motion.training.benchmark.experiment import evaluate, evaluation_trainer, model_config
+    from peft_motion.training.datasets.windows import build_experiment_data
+    from peft_motion.training.schema.config import load_experiment_config
 
     monkeypatch.setenv("PEFT_MOTION_CACHE", str(tmp_path / "cache"))
     settings = yaml.safe_load((REPO / "experiments" / "demo.yaml").read_text())

@@ -43,9 +43,9 @@ def test_shipped_base_forecasts_the_trajnet_test_tracks(name, tmp_path, monkeypa
     root = Path(os.environ.get("PEFT_MOTION_DATA_ROOT", REPO.parent / "shared" / "data"))
     if not (root / "sdd_trajnet" / "test").is_dir() or not (root / "sdd" / "masks").is_dir():
         pytest.skip(f"the SDD TrajNet split or the SDD masks are not under {root} (set PEFT_MOTION_DATA_ROOT)")
-    from peft_motion.training.config import load_experiment_config
-    from peft_motion.training.data import build_experiment_data
-    from peft_motion.training.experiment import evaluate, evaluation_trainer, model_config
+    from peft_motion.training.benchmark.experiment import evaluate, evaluation_trainer, model_config
+    from peft_motion.training.datasets.windows import build_experiment_data
+    from peft_motion.training.schema.config import load_experiment_config
 
     monkeypatch.setenv("PEFT_MOTION_CACHE", str(tmp_path / "cache"))
     config_name, ade_bound, fde_bound = ENTRIES[name]

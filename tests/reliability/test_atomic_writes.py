@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from peft_motion.data.cache import atomic_write
-from peft_motion.training.results import _atomic_write_text
+from peft_motion.training.benchmark.results import _atomic_write_text
 
 
 def _dead_pid() -> int:

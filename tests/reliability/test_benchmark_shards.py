@@ -8,9 +8,9 @@ import sys
 import pytest
 
 from peft_motion.cli import main
-from peft_motion.training.config import load_experiment_config
-from peft_motion.training.lock import LOCK_FILE, OutputDirLock, shard_lock_name
-from peft_motion.training.protocol import plan_runs, results_logs
+from peft_motion.training.benchmark.lock import LOCK_FILE, OutputDirLock, shard_lock_name
+from peft_motion.training.benchmark.protocol import plan_runs, results_logs
+from peft_motion.training.schema.config import load_experiment_config
 
 
 def _numbers(table: str) -> list[str]:

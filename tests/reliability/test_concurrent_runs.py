@@ -12,11 +12,11 @@ from collections import Counter
 import pytest
 
 from peft_motion.errors import OutputDirError
-from peft_motion.training.lock import LOCK_FILE, OutputDirLock
-from peft_motion.training.results import ResultsLog
+from peft_motion.training.benchmark.lock import LOCK_FILE, OutputDirLock
+from peft_motion.training.benchmark.results import ResultsLog
 
 
-HOLD = "import sys, time; from peft_motion.training.lock import OutputDirLock\nwith OutputDirLock(sys.argv[1]):\n    print('held', flush=True); time.sleep(120)\n"
+HOLD = "import sys, time; from peft_motion.training.benchmark.lock import OutputDirLock\nwith OutputDirLock(sys.argv[1]):\n    print('held', flush=True); time.sleep(120)\n"
 
 
 def _holder(folder):

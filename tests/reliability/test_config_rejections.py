@@ -3,7 +3,7 @@ message names the field."""
 
 import pytest
 
-from peft_motion.training.config import ConfigError, load_experiment_config
+from peft_motion.training.schema.config import ConfigError, load_experiment_config
 
 
 BASE = """
@@ -133,7 +133,7 @@ def test_an_empty_file_is_refused_saying_so(tmp_path, text):
 
 def test_a_generated_synthetic_world_is_said_in_one_line(tiny_experiment, tmp_path, capfd):
     """Issue 27, item 7: ``dataset: synthetic`` over a (mistyped) root without a world generates one, and says so."""
-    from peft_motion.training.data import ensure_synthetic_world
+    from peft_motion.training.datasets.windows import ensure_synthetic_world
 
     config = load_experiment_config(tiny_experiment)
     config.data.root = str(tmp_path / "wrold")

@@ -6,8 +6,8 @@ import pytest
 
 from peft_motion.cli import main
 from peft_motion.data.synthetic import WorldConfig, write_world
-from peft_motion.training.config import ConfigError, load_experiment_config
-from peft_motion.training.data import ensure_synthetic_world
+from peft_motion.training.datasets.windows import ensure_synthetic_world
+from peft_motion.training.schema.config import ConfigError, load_experiment_config
 
 
 def _checksums(root):
@@ -58,8 +58,8 @@ def test_a_mask_of_another_size_than_its_reference_image_is_refused(tmp_path):
     import cv2
     import numpy as np
 
-    from peft_motion.training.data import build_experiment_data
-    from peft_motion.training.experiment import model_config
+    from peft_motion.training.benchmark.experiment import model_config
+    from peft_motion.training.datasets.windows import build_experiment_data
 
     small = WorldConfig(sdd_scenes={"plaza": 1}, sdd_duration=60.0, ind_recordings=())
     roots = write_world(tmp_path / "w", seed=0, config=small)

@@ -92,8 +92,8 @@ def test_a_refused_pickle_under_evaluate_is_one_line_and_runs_nothing(
     tiny_experiment, tmp_path, capsys, kind, monkeypatch
 ):
     from peft_motion import YNet, prepare_for_adaptation
-    from peft_motion.training.config import load_experiment_config
-    from peft_motion.training.experiment import model_config
+    from peft_motion.training.benchmark.experiment import model_config
+    from peft_motion.training.schema.config import load_experiment_config
 
     mark = tmp_path / "PWNED"
     monkeypatch.setenv("PWNED_MARK", str(mark))
@@ -123,7 +123,7 @@ def test_an_output_dir_below_a_regular_file_is_one_line(tiny_experiment, tmp_pat
 
 
 def test_an_interrupt_is_one_line_with_the_signal_exit_status(tiny_experiment, capsys, monkeypatch):
-    from peft_motion.training import protocol
+    from peft_motion.training.benchmark import protocol
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt("signal 15")
@@ -135,7 +135,7 @@ def test_an_interrupt_is_one_line_with_the_signal_exit_status(tiny_experiment, c
 
 def test_the_package_errors_are_the_builtin_types_callers_catch():
     from peft_motion.errors import DataFileNotFoundError, OutputDirError, UnsafeFileError
-    from peft_motion.training.config import ConfigError
+    from peft_motion.training.schema.config import ConfigError
 
     assert issubclass(DataError, ValueError) and issubclass(DataFileNotFoundError, FileNotFoundError)
     assert issubclass(UnsafeFileError, ValueError) and issubclass(OutputDirError, OSError)

@@ -94,9 +94,9 @@ def test_a_batch_of_one_with_three_adapter_names_is_refused():
 
 
 def _build(config_path):
-    from peft_motion.training.config import load_experiment_config
-    from peft_motion.training.data import build_experiment_data
-    from peft_motion.training.experiment import model_config
+    from peft_motion.training.benchmark.experiment import model_config
+    from peft_motion.training.datasets.windows import build_experiment_data
+    from peft_motion.training.schema.config import load_experiment_config
 
     config = load_experiment_config(config_path)
     return build_experiment_data(config, model_config(config))
@@ -107,7 +107,7 @@ def test_a_video_without_reference_image_fails_or_warns_naming_the_skipped_check
     ``missing_scene_maps: skip``) names the video and the check."""
     import warnings
 
-    from peft_motion.training.config import ConfigError
+    from peft_motion.training.schema.config import ConfigError
 
     config, root = world_copy
     (root / "annotations" / "plaza" / "video0" / "reference.jpg").unlink()

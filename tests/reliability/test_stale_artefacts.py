@@ -6,8 +6,8 @@ import json
 import pytest
 
 from peft_motion.cli import main
-from peft_motion.training.config import load_experiment_config
-from peft_motion.training.results import ResultsLog
+from peft_motion.training.benchmark.results import ResultsLog
+from peft_motion.training.schema.config import load_experiment_config
 
 
 @pytest.fixture(autouse=True)

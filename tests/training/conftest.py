@@ -6,9 +6,9 @@ import pytest
 @pytest.fixture
 def tiny_setup(tiny_experiment, monkeypatch):
     """(config, data) of the tiny experiment, windows cached under the test's folder."""
-    from peft_motion.training.config import load_experiment_config
-    from peft_motion.training.data import build_experiment_data
-    from peft_motion.training.experiment import model_config
+    from peft_motion.training.benchmark.experiment import model_config
+    from peft_motion.training.datasets.windows import build_experiment_data
+    from peft_motion.training.schema.config import load_experiment_config
 
     monkeypatch.setenv("PEFT_MOTION_CACHE", str(tiny_experiment.parent / "cache"))
     config = load_experiment_config(tiny_experiment)

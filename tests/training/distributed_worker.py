@@ -6,9 +6,9 @@ import sys
 import torch
 from transformers import set_seed
 
-from peft_motion.training.config import load_experiment_config
-from peft_motion.training.data import build_experiment_data
-from peft_motion.training.experiment import model_config, new_model
+from peft_motion.training.benchmark.experiment import model_config, new_model
+from peft_motion.training.datasets.windows import build_experiment_data
+from peft_motion.training.schema.config import load_experiment_config
 from peft_motion.training.trainer import MotionTrainer, motion_training_arguments
 
 

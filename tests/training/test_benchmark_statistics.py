@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from peft_motion.cli import main
-from peft_motion.training.config import ConfigError, load_experiment_config, parse_setting
-from peft_motion.training.protocol import SplitData, plan_runs
-from peft_motion.training.results import ResultsLog
+from peft_motion.training.benchmark.protocol import SplitData, plan_runs
+from peft_motion.training.benchmark.results import ResultsLog
+from peft_motion.training.schema.config import ConfigError, load_experiment_config, parse_setting
 
 
 @pytest.fixture

@@ -4,7 +4,12 @@ from pathlib import Path
 
 import pytest
 
-from peft_motion.training.config import ConfigError, check_checkpoint_fits, check_n_target, load_experiment_config
+from peft_motion.training.schema.config import (
+    ConfigError,
+    check_checkpoint_fits,
+    check_n_target,
+    load_experiment_config,
+)
 
 
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
@@ -104,7 +109,7 @@ def test_n_target_larger_than_target_training_set_is_rejected(tmp_path):
 
 
 def test_a_method_may_run_its_own_n_target_which_is_checked_and_planned_seed_by_seed(tmp_path):
-    from peft_motion.training.protocol import plan_runs
+    from peft_motion.training.benchmark.protocol import plan_runs
 
     text = MINIMAL.replace("n_target: [5]", "n_target: [5]\n  seeds: [1, 2]").replace(
         "groups: S+F}", "groups: S+F, n_target: [7]}"

@@ -12,10 +12,10 @@ from PIL import Image
 
 from peft_motion.cli import main
 from peft_motion.data.sdd import Windows
-from peft_motion.training.config import ConfigError, load_experiment_config
-from peft_motion.training.data import WindowReader, register_window_dataset
-from peft_motion.training.registry import DATASETS
-from peft_motion.training.results import ResultsLog
+from peft_motion.training.benchmark.results import ResultsLog
+from peft_motion.training.datasets.windows import WindowReader, register_window_dataset
+from peft_motion.training.schema.config import ConfigError, load_experiment_config
+from peft_motion.training.schema.registry import DATASETS
 
 
 SHORT_TERM = {"step": 1, "window": 20, "stride": 20, "obs_len": 8}
@@ -59,55 +59,28 @@ TOY = register_window_dataset(
     "toy_corridor", WindowReader(__name__, _root, _mask), "the toy corridor", environment_root=False
 )
 
-EXPERIMENT = """
-name: toy
-output_dir: {out}
-show_progress: false
-torch_threads: 1
-data:
-  dataset: toy_corridor
-  root: {root}
-  mode: crop
-  crop_size: 32
-  source: {{labels: [Walker]}}
-  target: {{labels: [Runner]}}
-  target_val: 6
-  target_test: 8
-model:
-  type: ynet
-  preset: sdd_shortterm
-  overrides:
-    resize_factor: 0.125
-    encoder_channels: [4, 4, 8, 8, 8]
-    decoder_channels: [8, 8, 8, 4, 4]
-pretrain:
-  epochs: 1
-  learning_rate: 1.0e-3
-  max_train_windows: 20
-adapt:
-  epochs: 1
-  batch_size: 4
-  n_target: [4]
-  seeds: [1]
-  methods:
-    mosa: {{learning_rate: 3.0e-3, r: 2}}
-evaluation:
-  num_samples: 5
-  num_rounds: 1
-  plot_scenes: 1
-"""
-
-
 @pytest.fixture
-def toy_experiment(tmp_path):
+def toy_experiment(tiny_experiment, tiny_world, tmp_path):
     root = tmp_path / "corridor"
     root.mkdir()
     mask = np.zeros((SIZE, SIZE), dtype=np.uint8)
     mask[32 : SIZE - 32] = 2  # the corridor's floor, one semantic class
     for scene in SCENES:
         Image.fromarray(mask).save(root / f"{scene}_mask.png")
+    text = tiny_experiment.read_text()  # the tiny experiment of tests/conftest.py, on the toy's data
+    for old, new in {
+        str(tiny_world): str(root),
+        "dataset: synthetic": "dataset: toy_corridor",
+        "labels: [Pedestrian]": "labels: [Walker]",
+        "labels: [Biker]": "labels: [Runner]",
+        "    full: {learning_rate: 5.0e-5}\n": "",
+        "  epochs: 2\n": "  epochs: 1\n",
+        "plot_scenes: 2": "plot_scenes: 1",
+    }.items():
+        assert old in text, old
+        text = text.replace(old, new)
     path = tmp_path / "toy.yaml"
-    path.write_text(EXPERIMENT.format(out=tmp_path / "out", root=root))
+    path.write_text(text)
     return path
 
 
@@ -130,8 +103,8 @@ def test_a_benchmark_runs_on_the_plugged_in_dataset(toy_experiment, capsys):
 
 
 def test_a_selection_key_the_toy_does_not_have_is_refused(toy_experiment):
-    from peft_motion.training.data import build_experiment_data
-    from peft_motion.training.experiment import model_config
+    from peft_motion.training.benchmark.experiment import model_config
+    from peft_motion.training.datasets.windows import build_experiment_data
 
     path = toy_experiment.with_name("recordings.yaml")
     path.write_text(toy_experiment.read_text().replace("{labels: [Runner]}", "{labels: [Runner], recordings: ['00']}"))

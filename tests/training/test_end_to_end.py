@@ -7,8 +7,8 @@ import pytest
 
 from peft_motion.cli import main
 from peft_motion.precision import resolve_precision
-from peft_motion.training.config import load_experiment_config
-from peft_motion.training.results import GENERALIZATION, ResultsLog
+from peft_motion.training.benchmark.results import GENERALIZATION, ResultsLog
+from peft_motion.training.schema.config import load_experiment_config
 
 
 @pytest.fixture(autouse=True)
@@ -59,7 +59,7 @@ def test_evaluate_takes_a_model_zoo_name_or_an_authors_checkpoint_file(tiny_expe
     import torch
 
     from peft_motion import zoo
-    from peft_motion.training.experiment import new_model
+    from peft_motion.training.benchmark.experiment import new_model
 
     model = new_model(load_experiment_config(tiny_experiment))
     model.save_pretrained(tmp_path / "zoo" / "tiny_base")
@@ -140,8 +140,8 @@ def test_unknown_method_on_the_command_line_is_a_clear_error(tiny_experiment, ca
 
 
 def test_pretrain_augment_option_gives_eight_rotated_and_flipped_copies(tiny_experiment):
-    from peft_motion.training.data import build_experiment_data
-    from peft_motion.training.experiment import model_config
+    from peft_motion.training.benchmark.experiment import model_config
+    from peft_motion.training.datasets.windows import build_experiment_data
 
     plain = load_experiment_config(tiny_experiment)
     augmented = load_experiment_config(tiny_experiment, overrides={"pretrain": {"augment": True}})
@@ -168,7 +168,7 @@ def test_pretraining_can_start_from_a_saved_model(tiny_experiment, tmp_path):
     import torch
 
     from peft_motion import YNet
-    from peft_motion.training.config import ConfigError
+    from peft_motion.training.schema.config import ConfigError
 
     out = tiny_experiment.parent / "out"
     assert main(["pretrain", str(tiny_experiment)]) == 0
@@ -189,7 +189,7 @@ def test_pretraining_can_start_from_a_saved_model(tiny_experiment, tmp_path):
 
 
 def test_adapt_takes_epochs_and_max_steps_overrides(tiny_experiment, tmp_path, capsys):
-    from peft_motion.training.experiment import new_model
+    from peft_motion.training.benchmark.experiment import new_model
 
     new_model(load_experiment_config(tiny_experiment)).save_pretrained(tmp_path / "base")
     adapt = [

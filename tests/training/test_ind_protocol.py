@@ -6,10 +6,10 @@ import torch
 from training_configs import load_with_data, write_config
 
 from peft_motion.cli import main
-from peft_motion.training.config import DATA_ROOT_ENV, ConfigError, load_experiment_config
-from peft_motion.training.data import build_experiment_data
-from peft_motion.training.experiment import model_config
-from peft_motion.training.results import ResultsLog
+from peft_motion.training.benchmark.experiment import model_config
+from peft_motion.training.benchmark.results import ResultsLog
+from peft_motion.training.datasets.windows import build_experiment_data
+from peft_motion.training.schema.config import DATA_ROOT_ENV, ConfigError, load_experiment_config
 
 
 TINY_IND = """
@@ -202,7 +202,7 @@ def test_shipped_scenes234_to_1_config_runs_on_a_four_scene_world(tmp_path_facto
     from pathlib import Path
 
     from peft_motion.data.synthetic import WorldConfig, write_world
-    from peft_motion.training.protocol import run_benchmark
+    from peft_motion.training.benchmark.protocol import run_benchmark
 
     world = tmp_path_factory.mktemp("ind_four_scenes")
     root = write_world(world, seed=1, config=WorldConfig(sdd_scenes={}, ind_recordings=("00", "07", "18", "30")))[

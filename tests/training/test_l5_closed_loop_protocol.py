@@ -11,8 +11,8 @@ from training_configs import load_with_data, write_config
 from peft_motion.cli import main
 from peft_motion.data.l5_map import world_to_ecef_at, write_semantic_map
 from peft_motion.models.vit_l5 import ViTPlanner, ViTPlannerConfig
-from peft_motion.training.config import DATA_ROOT_ENV, ConfigError
-from peft_motion.training.results import ResultsLog
+from peft_motion.training.benchmark.results import ResultsLog
+from peft_motion.training.schema.config import DATA_ROOT_ENV, ConfigError
 
 
 ORIGIN = (37.43, -122.15)

@@ -11,11 +11,11 @@ from training_configs import load_with_data, write_config
 
 from peft_motion.cli import main
 from peft_motion.data.l5 import AGENT_DTYPE, FRAME_DTYPE, SCENE_DTYPE, TL_FACE_DTYPE
-from peft_motion.training.config import DATA_ROOT_ENV, ConfigError, load_experiment_config
-from peft_motion.training.data import build_experiment_data
-from peft_motion.training.experiment import model_config
-from peft_motion.training.l5 import open_loop_errors
-from peft_motion.training.results import ResultsLog
+from peft_motion.training.benchmark.experiment import model_config
+from peft_motion.training.benchmark.results import ResultsLog
+from peft_motion.training.datasets.level5 import open_loop_errors
+from peft_motion.training.datasets.windows import build_experiment_data
+from peft_motion.training.schema.config import DATA_ROOT_ENV, ConfigError, load_experiment_config
 
 
 SCENE_FRAMES = 20
@@ -201,7 +201,7 @@ def test_real_single_scene_builds_planner_samples(tmp_path):
     with pytest.raises(ConfigError, match="shares"):  # one scene cannot give disjoint splits: the overlap check fires
         build_experiment_data(config, model_config(config))
     config.data.target = config.data.validation = config.data.test = {}
-    from peft_motion.training.l5 import PlannerSamples, _rasters
+    from peft_motion.training.datasets.level5 import PlannerSamples, _rasters
 
     rasters, ids = _rasters(config, "source", 12)
     sample = PlannerSamples(rasters, ids)[0]

@@ -6,8 +6,8 @@ import json
 import pytest
 
 from peft_motion.cli import main
-from peft_motion.training.config import ConfigError, load_experiment_config, parse_setting
-from peft_motion.training.results import ResultsLog
+from peft_motion.training.benchmark.results import ResultsLog
+from peft_motion.training.schema.config import ConfigError, load_experiment_config, parse_setting
 
 
 AUTO = "{method: mosa, learning_rate: 3.0e-3, r: 1, groups: auto, selection: {selector: sensitivity, max_groups: 2}}"

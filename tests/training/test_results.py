@@ -4,7 +4,14 @@ import csv
 
 import pytest
 
-from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, summarize, write_tables
+from peft_motion.training.benchmark.results import (
+    GENERALIZATION,
+    OWN_DOMAIN,
+    ResultsLog,
+    run_id,
+    summarize,
+    write_tables,
+)
 
 
 def _record(method, n, seed, fde, trainable=7):

@@ -5,8 +5,8 @@ import csv
 import numpy as np
 import pytest
 
-from peft_motion.training.results import GENERALIZATION, ResultsLog, write_tables
-from peft_motion.training.statistics import (
+from peft_motion.training.benchmark.results import GENERALIZATION, ResultsLog, write_tables
+from peft_motion.training.benchmark.statistics import (
     paired_bootstrap,
     paired_difference,
     paired_samples,

@@ -9,7 +9,7 @@ import torch
 from transformers import TrainerCallback
 
 from peft_motion import memory
-from peft_motion.training.experiment import new_model
+from peft_motion.training.benchmark.experiment import new_model
 from peft_motion.training.trainer import (
     MotionTrainer,
     SmoothedSelection,
@@ -499,7 +499,7 @@ def test_a_batch_without_observed_maps_names_the_missing_keys_and_the_collator(t
 def test_no_progress_means_no_weight_loading_or_writing_bars(tiny_setup, tmp_path, capfd):
     from dataclasses import replace
 
-    from peft_motion.training.experiment import load_model
+    from peft_motion.training.benchmark.experiment import load_model
 
     config, data = tiny_setup
     trainer = _trainer(config, data, tmp_path, epochs=1, eval_strategy="no", load_best_model_at_end=False)

@@ -11,7 +11,7 @@ import torch
 from training_configs import load_with_data, write_config
 
 from peft_motion.cli import main
-from peft_motion.training.config import ConfigError
+from peft_motion.training.schema.config import ConfigError
 
 
 TRAJNET_EXPERIMENT = """

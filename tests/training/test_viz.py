@@ -72,8 +72,8 @@ def test_plot_adaptation_draws_predictions_and_the_goal_heatmap_difference(tiny_
     from PIL import Image
 
     from peft_motion import viz
-    from peft_motion.training.experiment import adapt, pretrain
-    from peft_motion.training.protocol import plot_adaptation
+    from peft_motion.training.benchmark.experiment import adapt, pretrain
+    from peft_motion.training.benchmark.protocol import plot_adaptation
 
     config, data = tiny_setup
     pretrain(config, data)

@@ -2,9 +2,9 @@
 
 from pathlib import Path
 
-from peft_motion.training.config import load_experiment_config
-from peft_motion.training.data import build_experiment_data
-from peft_motion.training.experiment import model_config
+from peft_motion.training.benchmark.experiment import model_config
+from peft_motion.training.datasets.windows import build_experiment_data
+from peft_motion.training.schema.config import load_experiment_config
 
 
 def write_config(template: str, tmp_path: Path, root, name: str, **replacements: str) -> Path:

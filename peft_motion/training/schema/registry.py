@@ -2,10 +2,10 @@
 
 ``data.dataset`` names a :class:`DatasetEntry` and ``model.type`` a :class:`ModelEntry`; both name the task
 (``peft_motion.tasks``) whose batches they make or read, and a config whose dataset and model serve different tasks
-is refused. The schema (``training.config``), the data assembly, the experiment steps, the protocol and the commands
+is refused. The schema (``training.schema.config``), the data assembly, the experiment steps, the protocol and the commands
 look every dataset- or model-specific answer up here. The built-in entries register themselves on import: the
-window datasets (SDD, the generated world, inD, TrajNet) in ``training.data``, Level 5 in ``training.l5``, the
-three model types in ``training.model_types``. A new dataset is one module that calls :func:`register_dataset`
+window datasets (SDD, the generated world, inD, TrajNet) in ``training.datasets.windows``, Level 5 in ``training.datasets.level5``, the
+three model types in ``training.schema.model_types``. A new dataset is one module that calls :func:`register_dataset`
 (``tests/training/test_dataset_plugin.py`` does it from a test, touching no file of the package).
 """
 
@@ -39,7 +39,7 @@ class DatasetEntry:
     """One value of ``data.dataset``: how an experiment reads it and what it supports.
 
     ``label`` names it in messages (default: ``name``). ``build(config, model_config, target_split_seed)`` returns the experiment's datasets (an object with the
-    attributes of ``training.data.ExperimentData``: ``source_train`` … ``target_test``, ``target_pool``,
+    attributes of ``training.datasets.windows.ExperimentData``: ``source_train`` … ``target_test``, ``target_pool``,
     ``collator``, ``target_subset(n, seed)``); it raises ``ConfigError`` for what it cannot use. ``task`` is the
     task its batches are for. ``check(config)``, when set, validates the dataset's own fields at load time.
     ``environment_root``: ``$PEFT_MOTION_DATA_ROOT`` overrides ``data.root`` (not for generated data).

@@ -26,7 +26,7 @@ from peft_motion.deprecation import moved_names
 from peft_motion.errors import ConfigError, OutputDirError
 from peft_motion.precision import PRECISIONS
 from peft_motion.tasks import task_named
-from peft_motion.training.registry import DATASET_SECTIONS, DATASETS, MODEL_TYPES, model_entry
+from peft_motion.training.schema.registry import DATASET_SECTIONS, DATASETS, MODEL_TYPES, model_entry
 from peft_motion.tuners.mosa.presets import GROUP_PATTERNS
 
 
@@ -72,7 +72,7 @@ class DataConfig:
     (a checkpoint for ``peft_motion.data.scenes.load_smp_segmentation``) segments the scene images instead
     (SDD ``reference.jpg``, inD ``XX_background.png``), ``segmentation_trust_pickle`` allowing the authors'
     pickled file. Level 5 (``dataset: l5``) uses ``source``, ``target``, ``validation`` and ``test`` as zarr
-    selections and ``raster`` for the raster options (``peft_motion.training.l5``). ``split_seed`` seeds the
+    selections and ``raster`` for the raster options (``peft_motion.training.datasets.level5``). ``split_seed`` seeds the
     source split and the target's validation/test/pool split; ``split_seeds`` (distinct integers), when set,
     makes a benchmark repeat the target split once per seed (the base and its source split stay those of
     ``split_seed``), so that its spread includes which windows were drawn.
@@ -760,16 +760,16 @@ def check_checkpoint_fits(checkpoint: str | os.PathLike, expected_config) -> Non
         raise ConfigError(f"{checkpoint}: the checkpoint does not fit the experiment's model ({details})")
 
 
-_moved = moved_names(__name__, {"GROUP_ALIASES": "peft_motion.training.model_types.YNET_MOD_GROUP_ALIASES"})
+_moved = moved_names(__name__, {"GROUP_ALIASES": "peft_motion.training.schema.model_types.YNET_MOD_GROUP_ALIASES"})
 
 
 def __getattr__(name: str):
     """The moved tables: ``GROUP_ALIASES`` (now the ``ynet_mod`` model type's) and ``GROUP_FAMILIES`` (now each
-    model type's ``group_family``, ``training.registry.MODEL_TYPES``), with a ``DeprecationWarning``."""
+    model type's ``group_family``, ``training.schema.registry.MODEL_TYPES``), with a ``DeprecationWarning``."""
     if name != "GROUP_FAMILIES":
         return _moved(name)
     warnings.warn(
-        f"{__name__}.GROUP_FAMILIES moved to peft_motion.training.registry.MODEL_TYPES[type].group_family; the old "
+        f"{__name__}.GROUP_FAMILIES moved to peft_motion.training.schema.registry.MODEL_TYPES[type].group_family; the old "
         "name is removed in the next release",
         DeprecationWarning,
         stacklevel=2,

@@ -22,8 +22,7 @@ from accelerate import PartialState
 from tqdm.auto import tqdm
 
 from peft_motion.tasks import task_named
-from peft_motion.training.config import ConfigError, ExperimentConfig
-from peft_motion.training.experiment import (
+from peft_motion.training.benchmark.experiment import (
     adapt,
     generalization_error,
     load_model,
@@ -31,9 +30,10 @@ from peft_motion.training.experiment import (
     pretrain,
     pretrained_checkpoint,
 )
-from peft_motion.training.lock import holding_output_dir
-from peft_motion.training.registry import dataset_entry
-from peft_motion.training.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, write_tables
+from peft_motion.training.benchmark.lock import holding_output_dir
+from peft_motion.training.benchmark.results import GENERALIZATION, OWN_DOMAIN, ResultsLog, run_id, write_tables
+from peft_motion.training.schema.config import ConfigError, ExperimentConfig
+from peft_motion.training.schema.registry import dataset_entry
 
 
 __all__ = [
@@ -115,7 +115,7 @@ def _ensure_pretrained(config: ExperimentConfig, data, resume: bool = True) -> P
 
 def run_settings(config: ExperimentConfig, run: Run, pretrained: Path) -> str:
     """The digest of the settings a run's result depends on (stored with its row of ``results.jsonl``)."""
-    from peft_motion.training.provenance import adaptation_settings, generalization_settings, settings_digest
+    from peft_motion.training.benchmark.provenance import adaptation_settings, generalization_settings, settings_digest
 
     split = {} if run.split is None else {"target_split": run.split}
     if run.method == GENERALIZATION:
@@ -151,7 +151,7 @@ class SplitData:
 
     def __call__(self, split: int | None):
         if split not in self.built:
-            from peft_motion.training.data import build_experiment_data
+            from peft_motion.training.datasets.windows import build_experiment_data
 
             self.built[split] = build_experiment_data(self.config, model_config(self.config), target_split_seed=split)
         return self.built[split]
@@ -279,8 +279,8 @@ def run_benchmark(
     run afterwards (or ``tabulate_only``, which runs nothing) reads every shard's log, runs what is still missing and
     writes the one table.
     """
-    from peft_motion.training.lock import OutputDirLock
-    from peft_motion.training.provenance import move_aside
+    from peft_motion.training.benchmark.lock import OutputDirLock
+    from peft_motion.training.benchmark.provenance import move_aside
 
     if shard is not None and not (len(shard) == 2 and 1 <= shard[0] <= shard[1]):
         raise ConfigError(f"--shard: expected K/N with 1 <= K <= N, got {shard}")

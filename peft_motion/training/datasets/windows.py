@@ -26,8 +26,8 @@ import numpy as np
 
 from peft_motion.errors import DataError
 from peft_motion.tasks import HEATMAP
-from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
-from peft_motion.training.registry import DatasetEntry, dataset_entry, register_dataset
+from peft_motion.training.schema.config import ConfigError, ExperimentConfig, check_n_target
+from peft_motion.training.schema.registry import DatasetEntry, dataset_entry, register_dataset
 
 
 __all__ = [
@@ -388,8 +388,8 @@ def _scene_maps(config: ExperimentConfig, root: Path, scene_ids: list[str], resi
 
 
 def build_experiment_data(config: ExperimentConfig, model_config, target_split_seed: int | None = None):
-    """The experiment's datasets, built by its dataset's registry entry (``training.registry``): the window
-    datasets' :func:`build_window_data`, Level 5's ``training.l5.build_l5_data``, or a plug-in's."""
+    """The experiment's datasets, built by its dataset's registry entry (``training.schema.registry``): the window
+    datasets' :func:`build_window_data`, Level 5's ``training.datasets.level5.build_l5_data``, or a plug-in's."""
     entry = dataset_entry(config.data.dataset)
     if target_split_seed is not None and not entry.resplit:
         raise ConfigError(f"{config.path}: field 'data.split_seeds': {entry.name} splits are set by the selections")

@@ -8,7 +8,7 @@ adaptation) is stored under ``GENERALIZATION`` and the base's error on its own d
 (constant velocity and any other fixed baseline, the base on its own domain, the generalization error) and the
 trainable-parameter count per method; then every adapted cell's paired difference against the generalization error
 and against full fine-tuning with its bootstrap interval, the sampling noise of test and validation, and the
-smallest difference the benchmark resolves (``peft_motion.training.statistics``); as markdown and as CSV (long
+smallest difference the benchmark resolves (``peft_motion.training.benchmark.statistics``); as markdown and as CSV (long
 format, one row per cell). Rows without per-window errors (written before they were stored) still tabulate, without
 intervals, and the table says so.
 """
@@ -135,7 +135,7 @@ def _runs(records, method: str, n_target: int) -> list[dict]:
 def paired_comparisons(records, metric: str, methods: list[str], n_targets: list[int], against: str | None) -> dict:
     """``(method, n_target, reference) -> PairedDifference | None`` for every adapted cell against the
     generalization error and, when ``against`` names a method, against that method at the same N_target."""
-    from peft_motion.training.statistics import paired_difference
+    from peft_motion.training.benchmark.statistics import paired_difference
 
     generalization = _runs(records, GENERALIZATION, 0)
     comparisons = {}
@@ -219,7 +219,7 @@ def _paired_table(comparisons: dict, metric: str, methods, n_targets, unit: str,
 
 def _noise_lines(records, metric: str, comparisons: dict, unit: str, val_rounds: int) -> list[str]:
     """What a reader needs to judge the differences: sampling noise of test and validation, the resolution."""
-    from peft_motion.training.statistics import sampling_noise, validation_noise
+    from peft_motion.training.benchmark.statistics import sampling_noise, validation_noise
 
     generalization = _runs(records, GENERALIZATION, 0)
     lines = []
@@ -287,7 +287,7 @@ def write_tables(
     ``references`` maps a row label to fixed metric values (no seeds), such as constant velocity on the test set.
     Each metric gets the mean ± std table and, for every adapted cell, its paired difference against the
     generalization error and against ``paired_against`` (a method name, full fine-tuning in the benchmark) with
-    95 % bootstrap intervals (``peft_motion.training.statistics``), the sampling noise and the resolution;
+    95 % bootstrap intervals (``peft_motion.training.benchmark.statistics``), the sampling noise and the resolution;
     ``val_rounds`` is the validation's rounds, for its noise. The CSV has one row per cell, with the intervals.
     ``unit`` is one unit for every metric, or metric -> unit.
     """

@@ -1,7 +1,7 @@
 """One experiment's building blocks: its model, pretraining, one adaptation run, evaluation on a test set.
 
 These are the steps the commands and the benchmark protocol compose; each takes the validated
-``ExperimentConfig`` and the experiment's datasets (``peft_motion.training.data.ExperimentData``).
+``ExperimentConfig`` and the experiment's datasets (``peft_motion.training.datasets.windows.ExperimentData``).
 Models are saved with ``save_pretrained`` (a whole model, or only the adapter for PEFT methods) and
 loaded back with ``load_model``, which checks that a checkpoint fits the configured model first.
 """
@@ -18,8 +18,14 @@ from transformers import set_seed
 from transformers.trainer_utils import get_last_checkpoint
 
 from peft_motion.output import progress_bars
-from peft_motion.training.config import ConfigError, ExperimentConfig, MethodSpec, TrainConfig, check_checkpoint_fits
-from peft_motion.training.registry import MODEL_TYPES, model_entry
+from peft_motion.training.schema.config import (
+    ConfigError,
+    ExperimentConfig,
+    MethodSpec,
+    TrainConfig,
+    check_checkpoint_fits,
+)
+from peft_motion.training.schema.registry import MODEL_TYPES, model_entry
 from peft_motion.training.trainer import LearningCurve, MotionTrainer, motion_training_arguments, selection_callbacks
 
 
@@ -39,7 +45,7 @@ __all__ = [
 
 
 def model_config(config: ExperimentConfig):
-    """The model config of the experiment, built by its model type's registry entry (``training.registry``): a
+    """The model config of the experiment, built by its model type's registry entry (``training.schema.registry``): a
     preset plus overrides (``YNetConfig`` / ``YNetModConfig``) or the overrides alone (``ViTPlannerConfig``)."""
     try:
         return model_entry(config.model.type).build_config(config.model.preset, config.model.overrides)
@@ -270,11 +276,11 @@ def pretrain(config: ExperimentConfig, data, output_dir: Path | None = None, res
 
     The folder is keyed by the pretraining settings (``settings.json``): a finished model of the same settings is
     returned as it is, an interrupted run of the same settings resumes from its last checkpoint, and a folder of
-    other settings (or any, with ``resume=False``) is moved aside first (see ``peft_motion.training.provenance``).
+    other settings (or any, with ``resume=False``) is moved aside first (see ``peft_motion.training.benchmark.provenance``).
     """
     from accelerate import PartialState
 
-    from peft_motion.training.provenance import claim_folder, pretrain_settings
+    from peft_motion.training.benchmark.provenance import claim_folder, pretrain_settings
 
     output_dir = Path(output_dir or config.output_dir / "pretrained")
     final = output_dir / "model"
@@ -370,7 +376,7 @@ def adapt(
     from accelerate import PartialState
 
     from peft_motion.adaptation import prepare_for_adaptation
-    from peft_motion.training.provenance import adaptation_settings, claim_folder
+    from peft_motion.training.benchmark.provenance import adaptation_settings, claim_folder
 
     pretrained = Path(pretrained or pretrained_checkpoint(config))
     if PartialState().is_main_process:
@@ -398,7 +404,9 @@ def adapt(
         selection_window=method.selection_window or config.adapt.selection_window,
     )
     metrics, per_window = evaluate_windows(trainer, data.target_test, config.evaluation.num_rounds)
-    if hasattr(data, "closed_loop_metrics"):  # Level 5 with data.test.closed_loop (peft_motion.training.l5)
+    if hasattr(
+        data, "closed_loop_metrics"
+    ):  # Level 5 with data.test.closed_loop (peft_motion.training.datasets.level5)
         metrics.update(data.closed_loop_metrics(trainer.model))
     selected_step, selected_epoch = _selected(trainer)
     model_dir = run_dir / "model"

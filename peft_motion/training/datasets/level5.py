@@ -15,7 +15,7 @@ its ``semantic_map`` and ``dataset_meta`` (paths relative to ``data.root``, l5ki
 Evaluation is open loop (ADE / FDE in metres of the predicted positions against the logged future, over the
 available steps, ``target_availabilities``) and, when the ``test`` selection has a ``closed_loop`` mapping
 (``start_frame``, ``num_steps``, ``batch_size``, ``max_scenes``), also closed loop over the test scenes
-(``peft_motion.training.closed_loop``): `L5ExperimentData.closed_loop_metrics` adds its aggregate to a run's metrics.
+(``peft_motion.training.datasets.closed_loop``): `L5ExperimentData.closed_loop_metrics` adds its aggregate to a run's metrics.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ import torch
 from torch.utils.data import Dataset
 
 from peft_motion.tasks.planner import PLANNER, PLANNER_BATCH_KEYS, collate_planner, open_loop_errors
-from peft_motion.training.config import ConfigError, ExperimentConfig, check_n_target
-from peft_motion.training.registry import DATASET_SECTIONS, DatasetEntry, register_dataset
+from peft_motion.training.schema.config import ConfigError, ExperimentConfig, check_n_target
+from peft_motion.training.schema.registry import DATASET_SECTIONS, DatasetEntry, register_dataset
 
 
 __all__ = [
@@ -93,8 +93,8 @@ class L5ExperimentData:
     def closed_loop_rows(self, model) -> list[dict]:
         """Per-scene closed-loop rows (``closed_loop_metrics.scene_metrics``) of ``model`` on the test scenes, the
         planner's forward in the experiment's ``precision``."""
-        from peft_motion.training.closed_loop import closed_loop_unroll
-        from peft_motion.training.closed_loop_metrics import scene_metrics
+        from peft_motion.training.datasets.closed_loop import closed_loop_unroll
+        from peft_motion.training.datasets.closed_loop_metrics import scene_metrics
 
         if self.closed_loop is None:
             raise ConfigError(f"{self.config.path}: data.test has no 'closed_loop' mapping; closed loop is off")
@@ -106,7 +106,7 @@ class L5ExperimentData:
     def closed_loop_metrics(self, model) -> dict[str, float]:
         """``closed_loop_ade``, ``closed_loop_fde``, ``closed_loop_scenes`` and the ``closed_loop_failed_*`` counts
         (``aggregate_closed_loop``) of ``model`` on the test scenes; ``{}`` when closed loop is off."""
-        from peft_motion.training.closed_loop_metrics import aggregate_closed_loop
+        from peft_motion.training.datasets.closed_loop_metrics import aggregate_closed_loop
 
         if self.closed_loop is None:
             return {}
@@ -249,7 +249,7 @@ def build_l5_data(config: ExperimentConfig, planner_config) -> L5ExperimentData:
     renderer = _semantic_renderer(config)
     closed_loop = _closed_loop_options(config)
     source_rasters, source_ids = _rasters(config, "source", steps, renderer)
-    from peft_motion.training.closed_loop import raster_shapes
+    from peft_motion.training.datasets.closed_loop import raster_shapes
 
     expected, got = raster_shapes(planner_config, source_rasters)
     if got != expected:

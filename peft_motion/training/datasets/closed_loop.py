@@ -7,7 +7,7 @@ planner, and moves the ego of the next frame to the planner's first predicted po
 from the experiment's own ``L5RasterDataset`` (same channels, map and geometry as the open-loop data) over an
 in-memory copy of the scenes' frames, agents and faces, read once per batch of scenes; scenes are unrolled together,
 one planner forward per step for the whole batch. Each frame's collision type (`detect_collision`) and, with a
-semantic map, whether the ego centroid is on a lane are recorded on the way, so `peft_motion.training.closed_loop_metrics`
+semantic map, whether the ego centroid is on a lane are recorded on the way, so `peft_motion.training.datasets.closed_loop_metrics`
 scores a `SceneRollout` without the zarr. A non-finite prediction ends that scene's unroll and marks it failed.
 """
 

@@ -1,4 +1,4 @@
-"""The model types an experiment config names (``model.type``): one :class:`~peft_motion.training.registry.ModelEntry`
+"""The model types an experiment config names (``model.type``): one :class:`~peft_motion.training.schema.registry.ModelEntry`
 each, registered on import.
 
 ``ynet`` and ``ynet_mod`` are the goal-heatmap forecasters (presets of the authors' settings, their checkpoint
@@ -9,7 +9,7 @@ paper's tables); ``vit_planner`` is the Level 5 raster planner (no preset: ``mod
 from peft_motion.models.vit_l5 import ViTPlanner, ViTPlannerConfig
 from peft_motion.models.ynet import YNet, YNetConfig, YNetMod, YNetModConfig
 from peft_motion.tasks import HEATMAP, PLANNER
-from peft_motion.training.registry import ModelEntry, register_model_type
+from peft_motion.training.schema.registry import ModelEntry, register_model_type
 
 
 __all__ = ["VIT_PLANNER", "YNET", "YNET_MOD", "YNET_MOD_GROUP_ALIASES"]

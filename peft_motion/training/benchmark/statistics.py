@@ -2,7 +2,7 @@
 
 Every run of a benchmark stores its test errors per window and sampling round (``per_window`` in its row of
 ``results.jsonl``: window ids, and an ``(N, rounds)`` list per metric). Two runs of the same split and seed were
-evaluated on the same windows with the same random numbers (``peft_motion.training.experiment.evaluate_windows``),
+evaluated on the same windows with the same random numbers (``peft_motion.training.benchmark.experiment.evaluate_windows``),
 so their per-window difference is a paired comparison. Here:
 
 - :func:`paired_samples` turns two sets of runs into one sample of per-window differences per split (averaged over

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from peft_motion.training.closed_loop import COLLISION_TYPES, SceneRollout
+from peft_motion.training.datasets.closed_loop import COLLISION_TYPES, SceneRollout
 
 
 __all__ = [
