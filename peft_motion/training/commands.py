@@ -140,6 +140,12 @@ def add_training_commands(subparsers) -> None:
     demo = subparsers.add_parser("demo", help="The whole protocol on the embedded synthetic world (CPU-sized).")
     demo.add_argument("--config", type=Path, default=Path("experiments/demo.yaml"), help="the demo experiment YAML")
     demo.add_argument("--output-dir", type=Path, default=None, help="override output_dir")
+    demo.add_argument(
+        "--no-check",
+        dest="check",
+        action="store_false",
+        help="do not compare the table with the documented numbers (demo_reference.json beside the config)",
+    )
     demo.set_defaults(handler=_demo)
 
 
@@ -444,6 +450,9 @@ def _print_benchmark(result) -> None:
 
 
 def _demo(args) -> int:
+    """Run the demo, then check its table against the documented numbers: exit status 1 when a cell is outside."""
+    from peft_motion.precision import resolve_precision
+    from peft_motion.training.demo_check import demo_check
     from peft_motion.training.protocol import run_benchmark
 
     start = time.perf_counter()
@@ -451,4 +460,10 @@ def _demo(args) -> int:
     result = run_benchmark(config, _data(config))
     _print_benchmark(result)
     print(f"Demo wall time: {time.perf_counter() - start:.0f} s")
-    return 0
+    if not args.check:
+        print("demo check: skipped (--no-check)")
+        return 0
+    reference = Path(config.path).parent / "demo_reference.json"
+    lines, passed = demo_check(config.path, resolve_precision(config.precision), result.table_csv, reference)
+    print("\n".join(lines))
+    return 0 if passed else 1
