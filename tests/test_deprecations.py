@@ -29,7 +29,9 @@ OLD_MODULES = (
 @pytest.mark.parametrize("old", OLD_MODULES)
 def test_an_old_module_path_is_the_moved_module(old, monkeypatch):
     monkeypatch.delitem(sys.modules, f"peft_motion.training.{old}", raising=False)
-    with pytest.warns(DeprecationWarning, match=rf"peft_motion.training.{old} moved to peft_motion.training\.\w+\.\w+;"):
+    with pytest.warns(
+        DeprecationWarning, match=rf"peft_motion.training.{old} moved to peft_motion.training\.\w+\.\w+;"
+    ):
         module = importlib.import_module(f"peft_motion.training.{old}")
     new = module.__spec__.name
     assert new != f"peft_motion.training.{old}" and module is sys.modules[new] and hasattr(module, "__all__")

@@ -59,6 +59,7 @@ TOY = register_window_dataset(
     "toy_corridor", WindowReader(__name__, _root, _mask), "the toy corridor", environment_root=False
 )
 
+
 @pytest.fixture
 def toy_experiment(tiny_experiment, tiny_world, tmp_path):
     root = tmp_path / "corridor"
