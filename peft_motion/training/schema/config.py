@@ -210,7 +210,7 @@ class ExperimentConfig:
     torch_threads: int | None = None
     workers: int = 1
     channels_last: bool | None = None
-    precision: str = "auto"  # bf16 where the CPU computes it natively (AMX), else fp32
+    precision: str = "auto"  # bf16 where the CPU computes it natively (AMX or AVX512-BF16), else fp32
 
     @property
     def data_root(self) -> Path:
