@@ -93,3 +93,22 @@ def test_settings_from_the_command_line_merge_at_any_depth(tiny_experiment):
 def test_adapting_with_augmentation_trains_on_eight_copies(tiny_setup):
     _, data = tiny_setup
     assert len(data.target_subset(4, 1, augment=True)) == 8 * len(data.target_subset(4, 1))
+
+
+def test_paired_against_names_the_reference_method_and_reruns_nothing(tiny_experiment, capsys):
+    import csv
+
+    assert main(["benchmark", str(tiny_experiment)]) == 0
+    capsys.readouterr()
+    assert main(["benchmark", str(tiny_experiment), "--set", "evaluation.paired_against=mosa"]) == 0
+    assert "Runs: 0 ran" in capsys.readouterr().out  # a table setting: the runs' digests do not change
+    config = load_experiment_config(tiny_experiment)
+    table = (config.output_dir / "table.md").read_text()
+    assert "| method | N=4 − no adaptation | N=4 − mosa |" in table and "N=4 − full" not in table
+    rows = [r for r in csv.DictReader((config.output_dir / "table.csv").open()) if r["method"] == "full"]
+    assert rows and all(r["reference"] == "mosa" and r["vs_reference_mean"] != "" for r in rows)
+
+
+def test_paired_against_must_name_a_method(tiny_experiment):
+    with pytest.raises(ConfigError, match=r"evaluation.paired_against.*\['full', 'mosa'\], got 'ft'"):
+        load_experiment_config(tiny_experiment, overrides=parse_setting("evaluation.paired_against=ft"))

@@ -132,7 +132,8 @@ def test_tables_carry_paired_intervals_noise_and_resolution(tmp_path):
     rows = {(r["method"], r["metric"]): r for r in csv.DictReader(csv_path.open())}
     mosa = rows["mosa", "min_fde_20"]
     assert float(mosa["vs_generalization_low"]) < 0 < float(mosa["vs_generalization_high"])
-    assert float(mosa["vs_full_mean"]) == pytest.approx(5.0, abs=0.5) and float(mosa["vs_full_low"]) > 0
+    assert mosa["reference"] == "full"
+    assert float(mosa["vs_reference_mean"]) == pytest.approx(5.0, abs=0.5) and float(mosa["vs_reference_low"]) > 0
     assert mosa["splits"] == "2" and mosa["seeds"] == "2"
 
 

@@ -341,7 +341,7 @@ def run_benchmark(
             references=constant_velocity_rows(
                 [splits(split) for split in split_seeds(config)], config.evaluation.num_samples
             ),
-            paired_against=_full_fine_tuning(config),
+            paired_against=config.evaluation.paired_against or _full_fine_tuning(config),
             val_rounds=config.evaluation.val_rounds,
         )
         plots = write_plots(config, data, records)

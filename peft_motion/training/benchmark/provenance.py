@@ -68,7 +68,7 @@ def generalization_settings(config, pretrained: Path) -> dict:
     return {
         "pretrained": pretrained_identity(config, pretrained),
         "data": _data_fields(config),
-        "evaluation": _fields(config.evaluation),
+        "evaluation": _fields(config.evaluation, drop=("paired_against",)),  # a table setting, not a run's
         "precision": config.precision,
     }
 

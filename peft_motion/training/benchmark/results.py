@@ -7,7 +7,8 @@ adaptation) is stored under ``GENERALIZATION`` and the base's error on its own d
 (``per_window``). Tables give the mean ± std over splits × seeds per method and N_target, reference rows first
 (constant velocity and any other fixed baseline, the base on its own domain, the generalization error) and the
 trainable-parameter count per method; then every adapted cell's paired difference against the generalization error
-and against full fine-tuning with its bootstrap interval, the sampling noise of test and validation, and the
+and against a reference method (full fine-tuning unless ``evaluation.paired_against`` names another) with its
+bootstrap interval, the sampling noise of test and validation, and the
 smallest difference the benchmark resolves (``peft_motion.training.benchmark.statistics``); as markdown and as CSV (long
 format, one row per cell). Rows without per-window errors (written before they were stored) still tabulate, without
 intervals, and the table says so.
@@ -286,9 +287,11 @@ def write_tables(
 
     ``references`` maps a row label to fixed metric values (no seeds), such as constant velocity on the test set.
     Each metric gets the mean ± std table and, for every adapted cell, its paired difference against the
-    generalization error and against ``paired_against`` (a method name, full fine-tuning in the benchmark) with
+    generalization error and against ``paired_against`` (a method name: the benchmark's
+    ``evaluation.paired_against``, by default its first full fine-tuning method) with
     95 % bootstrap intervals (``peft_motion.training.benchmark.statistics``), the sampling noise and the resolution;
-    ``val_rounds`` is the validation's rounds, for its noise. The CSV has one row per cell, with the intervals.
+    ``val_rounds`` is the validation's rounds, for its noise. The CSV has one row per cell, with the intervals
+    (``vs_generalization_*``; ``reference`` names ``paired_against``, ``vs_reference_*`` the difference to it).
     ``unit`` is one unit for every metric, or metric -> unit.
     """
     records = list(records)
@@ -310,7 +313,7 @@ def write_tables(
         if comparisons:
             sections.append(_paired_table(comparisons, metric, methods, n_targets, unit, paired_against))
         rows += [
-            [label, 0, 0, metric, values[metric], 0.0, 1, 0, 0, *[""] * 6]
+            [label, 0, 0, metric, values[metric], 0.0, 1, 0, 0, *[""] * 7]
             for label, values in references.items()
             if metric in values
         ]
@@ -319,7 +322,9 @@ def write_tables(
             paired = []
             for name in (GENERALIZATION, paired_against):
                 c = comparisons.get((method, n_target, name))
-                paired += ["", "", ""] if c is None else [c.mean, c.low, c.high]
+                paired += ([name or ""] if name != GENERALIZATION else []) + (
+                    ["", "", ""] if c is None else [c.mean, c.low, c.high]
+                )
             row = [method, n_target, stats["trainable"], metric, stats["mean"], stats["std"], stats["runs"]]
             rows.append([*row, splits, seeds, *paired])
     chosen = _chosen_groups(records)
@@ -342,9 +347,10 @@ def write_tables(
             "vs_generalization_mean",
             "vs_generalization_low",
             "vs_generalization_high",
-            "vs_full_mean",
-            "vs_full_low",
-            "vs_full_high",
+            "reference",
+            "vs_reference_mean",
+            "vs_reference_low",
+            "vs_reference_high",
         ]
     )
     writer.writerows(rows)

@@ -185,7 +185,9 @@ class EvaluationConfig:
 
     ``val_metric`` is what the per-epoch validation measures and model selection / early stopping read: ``ade``
     (top-K ADE: whole trajectories, as the authors) or ``fde`` (top-K FDE of the sampled goals: no trajectory
-    decoding, several times cheaper per validation). Test metrics are always both.
+    decoding, several times cheaper per validation). Test metrics are always both. ``paired_against`` names the
+    method every cell is also compared with, paired, in the tables (default: the first full fine-tuning method);
+    it changes the tables only, not a run (``--tabulate-only --set evaluation.paired_against=NAME`` re-tabulates).
     """
 
     num_samples: int = 20
@@ -194,6 +196,7 @@ class EvaluationConfig:
     val_metric: str = "ade"
     plot_scenes: int = 4
     max_test_windows: int | None = None
+    paired_against: str | None = None
 
 
 @dataclass
@@ -635,6 +638,13 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
     for name in ("num_samples", "num_rounds", "val_rounds"):
         setattr(evaluation, name, _number(path, f"evaluation.{name}", getattr(evaluation, name), integer=True, low=1))
     evaluation.plot_scenes = _number(path, "evaluation.plot_scenes", evaluation.plot_scenes, integer=True, low=0)
+    names = [m.name for m in config.adapt.methods]
+    if evaluation.paired_against is not None and evaluation.paired_against not in names:
+        raise _fail(
+            path,
+            "evaluation.paired_against",
+            f"expected a method of adapt.methods {names}, got {evaluation.paired_against!r}",
+        )
     if evaluation.val_metric not in VALIDATION_METRICS:
         expected = " or ".join(map(repr, VALIDATION_METRICS))
         raise _fail(path, "evaluation.val_metric", f"expected {expected}, got {evaluation.val_metric!r}")
