@@ -439,16 +439,16 @@ class MotionTrainer(Trainer):
         with torch.no_grad():
             if prediction_loss_only:
                 return self.compute_loss(model, inputs).detach(), None, None
-            rounds = self._forecast_rounds(model, inputs)
+            rounds = self._forecast_rounds(task, model, inputs)
         outputs = tuple(torch.stack([r[i] for r in rounds], dim=1) for i in range(len(rounds[0])))
         if self.num_rounds == 1:
             outputs = tuple(output[:, 0] for output in outputs)
         return None, outputs, task.ground_truth(inputs)
 
-    def _forecast_rounds(self, model, inputs) -> list[tuple[torch.Tensor, ...]]:
+    def _forecast_rounds(self, task, model, inputs) -> list[tuple[torch.Tensor, ...]]:
         """One ``(trajectories, goals)`` (or ``(goals,)``) per sampling round, from the batch's task; the
         draw-independent part of the forecast (encoder, goal decoder) is computed once for all rounds."""
-        return task_for_batch(inputs).forecast_rounds(
+        return task.forecast_rounds(
             self.accelerator.unwrap_model(model),
             inputs,
             seed=self.args.seed,

@@ -48,19 +48,30 @@ def test_interval_covers_a_known_shift_and_excludes_zero(shift):
 def test_interval_excludes_zero_only_when_it_should():
     """With no shift, a 95 % interval excludes 0 in about 5 % of generated benchmarks, a 50 % one in about half of
     them: on the same 100 samples, 1-13 false alarms at 95 % and 35-65 at 50 % (each bound crossed with probability
-    < 1 % at the nominal rate). An interval that ignored its confidence level, or never excluded 0, fails."""
+    < 1 % at the nominal rate). Each interval must also be the mean's: on normal errors the bootstrap interval holds
+    the sample mean and its width is within 25 % of Student's t interval at the same level (measured: 0.84-1.11
+    times). An interval that ignored its confidence level, was centred elsewhere or never excluded 0, fails."""
+    from scipy import stats
+
     rng = np.random.default_rng(1)
     samples = [rng.normal(0, 3.0, size=30) for _ in range(100)]
 
-    def false_alarms(confidence):
-        return sum(
-            paired_bootstrap([s], confidence=confidence, n_resamples=499, seed=k).excludes_zero
-            for k, s in enumerate(samples)
-        )
+    def intervals(confidence):
+        return [paired_bootstrap([s], confidence=confidence, n_resamples=499, seed=k) for k, s in enumerate(samples)]
 
-    at_95, at_50 = false_alarms(0.95), false_alarms(0.50)
+    def width_ratios(confidence, results):
+        t = stats.t.ppf(0.5 + confidence / 2, df=29)
+        return np.array([(r.high - r.low) / (2 * t * s.std(ddof=1) / np.sqrt(30)) for r, s in zip(results, samples)])
+
+    at_95_intervals, at_50_intervals = intervals(0.95), intervals(0.50)
+    at_95 = sum(r.excludes_zero for r in at_95_intervals)
+    at_50 = sum(r.excludes_zero for r in at_50_intervals)
     assert 1 <= at_95 <= 13
     assert 35 <= at_50 <= 65
+    for confidence, results in ((0.95, at_95_intervals), (0.50, at_50_intervals)):
+        assert all(r.low < s.mean() < r.high for r, s in zip(results, samples))
+        ratios = width_ratios(confidence, results)
+        assert 0.75 < ratios.min() and ratios.max() < 1.25, (confidence, ratios.min(), ratios.max())
     assert not paired_bootstrap([np.zeros(10)]).excludes_zero  # identical errors: a zero-width interval at 0
 
 

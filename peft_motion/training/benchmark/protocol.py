@@ -396,8 +396,13 @@ def _table_metrics(records: list[dict], k: int) -> tuple[str, ...]:
 def _metric_unit(config: ExperimentConfig, metrics: tuple[str, ...]) -> dict[str, str]:
     """Each column's units, as the dataset's task states them (original pixels; Level 5: metres, open or closed
     loop)."""
-    task = task_named(dataset_entry(config.data.dataset).task)
+    task = _task(config)
     return {metric: task.unit(metric) for metric in metrics}
+
+
+def _task(config: ExperimentConfig):
+    """The task (``peft_motion.tasks``) the experiment's dataset makes batches for."""
+    return task_named(dataset_entry(config.data.dataset).task)
 
 
 def _forecasts(model, batch, num_samples: int, seed: int):
@@ -477,8 +482,7 @@ def write_plots(config: ExperimentConfig, data, records: list[dict] = ()) -> lis
     every method and N_target. No forecast plots for a task without them (the Level 5 planner's rasters) or with
     ``evaluation.plot_scenes: 0``."""
     paths = plot_curves(config, records)
-    forecast_plots = task_named(dataset_entry(config.data.dataset).task).forecast_plots
-    if not forecast_plots or not config.evaluation.plot_scenes or not config.adapt.seeds:
+    if not _task(config).forecast_plots or not config.evaluation.plot_scenes or not config.adapt.seeds:
         return paths
     seed, split = config.adapt.seeds[0], split_seeds(config)[0]
     for spec in config.adapt.methods:

@@ -114,15 +114,15 @@ def register_model_type(entry: ModelEntry) -> ModelEntry:
     return _register(MODEL_TYPES, entry, "model type")
 
 
-def dataset_entry(name: str, where: str = "data.dataset") -> DatasetEntry:
-    """The entry of ``name``; a ``ConfigError`` naming ``where`` and the registered datasets otherwise."""
+def dataset_entry(name: str) -> DatasetEntry:
+    """The entry of ``name``; a ``ConfigError`` naming the registered datasets otherwise."""
     if name not in DATASETS:
-        raise ConfigError(f"field '{where}': expected one of {list(DATASETS)}, got {name!r}")
+        raise ConfigError(f"field 'data.dataset': expected one of {list(DATASETS)}, got {name!r}")
     return DATASETS[name]
 
 
-def model_entry(name: str, where: str = "model.type") -> ModelEntry:
-    """The entry of ``name``; a ``ConfigError`` naming ``where`` and the registered model types otherwise."""
+def model_entry(name: str) -> ModelEntry:
+    """The entry of ``name``; a ``ConfigError`` naming the registered model types otherwise."""
     if name not in MODEL_TYPES:
-        raise ConfigError(f"field '{where}': expected one of {list(MODEL_TYPES)}, got {name!r}")
+        raise ConfigError(f"field 'model.type': expected one of {list(MODEL_TYPES)}, got {name!r}")
     return MODEL_TYPES[name]
