@@ -25,6 +25,12 @@ def add_data_commands(subparsers) -> None:
     synth = subparsers.add_parser("synth", help="Write a synthetic style-shift world (SDD and inD formats).")
     synth.add_argument("--out", required=True, type=Path, help="output folder")
     synth.add_argument("--seed", type=int, default=0, help="random seed of the world")
+    synth.add_argument(
+        "--world",
+        default="demo",
+        help="which world (peft_motion.data.synthetic.WORLDS): demo (make demo's), shared_street (the demo world "
+        "plus a street scene where pedestrians walk in the lanes)",
+    )
     synth.set_defaults(handler=_synth)
 
 
@@ -89,12 +95,18 @@ entry here; inD's ``load_windows`` calls the agent types ``classes``."""
 def _synth(args: argparse.Namespace) -> int:
     from peft_motion.data import synthetic
 
+    if args.world not in synthetic.WORLDS:
+        print(
+            f"peft-motion synth: error: --world: expected one of {sorted(synthetic.WORLDS)}, got {args.world!r}",
+            file=sys.stderr,
+        )
+        return 2
     try:
-        roots = synthetic.write_world(args.out, seed=args.seed)
+        roots = synthetic.write_world(args.out, seed=args.seed, config=synthetic.WORLDS[args.world])
     except FileExistsError as error:
         print(f"peft-motion synth: error: {error}", file=sys.stderr)
         return 2
-    print(f"Synthetic world (seed {args.seed}) written to {args.out}")
+    print(f"Synthetic world {args.world!r} (seed {args.seed}) written to {args.out}")
     for name, root in roots.items():
         print(f"  {name}: {root}  (peft-motion prepare {name} --root {root})")
     return 0

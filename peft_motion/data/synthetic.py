@@ -35,6 +35,7 @@ __all__ = [
     "DEFAULT_STYLES",
     "PEDESTRIAN",
     "SKATER",
+    "WORLDS",
     "Layout",
     "LayoutConfig",
     "MotionStyle",
@@ -44,6 +45,7 @@ __all__ = [
     "generate_layout",
     "render_reference",
     "simulate",
+    "world_matches",
     "write_world",
 ]
 
@@ -589,6 +591,10 @@ class WorldConfig:
         ind_duration (`float`), ind_fps (`float`): seconds and frame rate of each inD recording.
         styles (`tuple[MotionStyle]`): the agent classes (inD gets those with an ``ind_class``).
         sim_dt (`float`), warmup (`float`): simulation step and the seconds simulated before a recording starts.
+        scene_networks (`dict[str, dict[str, str]]`): per SDD scene, the labels that move on another network there
+            (label → ``"pavement"`` or ``"road"``; the style may then also stand on that network's class). E.g.
+            ``{"street": {"Pedestrian": "road"}}``: a shared street where pedestrians walk in the lanes. A scene's
+            layout, videos and agents do not depend on the other scenes, so adding one leaves the rest unchanged.
     """
 
     sdd_scenes: dict[str, int] = field(default_factory=lambda: {"plaza": 2, "junction": 1})
@@ -602,6 +608,54 @@ class WorldConfig:
     styles: tuple[MotionStyle, ...] = DEFAULT_STYLES
     sim_dt: float = 0.1
     warmup: float = 30.0
+    scene_networks: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    def __post_init__(self):
+        labels = {style.label for style in self.styles}
+        for scene, networks in self.scene_networks.items():
+            if scene not in self.sdd_scenes:
+                raise DataError(
+                    f"WorldConfig.scene_networks: scene {scene!r} is not one of sdd_scenes {sorted(self.sdd_scenes)}"
+                )
+            for label, network in networks.items():
+                if label not in labels:
+                    raise DataError(
+                        f"WorldConfig.scene_networks[{scene!r}]: label {label!r} is not a style; "
+                        f"expected one of {sorted(labels)}"
+                    )
+                if network not in _NETWORK_CLASS:
+                    raise DataError(
+                        f"WorldConfig.scene_networks[{scene!r}][{label!r}]: expected one of {sorted(_NETWORK_CLASS)}, "
+                        f"got {network!r}"
+                    )
+
+    def styles_in(self, scene: str) -> tuple[MotionStyle, ...]:
+        """The styles as they move in SDD scene ``scene`` (same order as ``styles``)."""
+        networks = self.scene_networks.get(scene, {})
+        return tuple(
+            replace(
+                style,
+                network=networks[style.label],
+                valid_classes=tuple(sorted({*style.valid_classes, _NETWORK_CLASS[networks[style.label]]})),
+            )
+            if style.label in networks
+            else style
+            for style in self.styles
+        )
+
+
+_NETWORK_CLASS = {"pavement": SemanticClass.PAVEMENT, "road": SemanticClass.ROAD}
+
+WORLDS = {
+    "demo": WorldConfig(),
+    "shared_street": WorldConfig(
+        sdd_scenes={"plaza": 2, "junction": 1, "street": 1}, scene_networks={"street": {"Pedestrian": "road"}}
+    ),
+}
+"""Named worlds (``data.synthetic_world``): ``demo`` is `make demo`'s; ``shared_street`` adds to it one scene,
+``street``, a layout of its own where pedestrians walk in the right-hand lane of the roads (a scene-style shift:
+the same walkers, another use of the same classes). Its plaza and junction files are the demo world's, byte for
+byte."""
 
 
 def _rng(seed: int, *names) -> np.random.Generator:
@@ -768,8 +822,11 @@ def write_world(out: str | os.PathLike, seed: int = 0, config: WorldConfig | Non
             video_dir = sdd_root / "annotations" / scene / f"video{video}"
             _write_image(video_dir / "reference.jpg", render_reference(layout, rng))
             _write_image(sdd_root / "masks" / f"{scene}_{video}_mask.png", layout.mask)
-            simulation = simulate(layout, styles, config.sdd_duration, rng, config.sim_dt, config.warmup)
-            per_style = _write_sdd_video(video_dir, layout, simulation, styles, config.sdd_fps, config.sdd_duration)
+            scene_styles = config.styles_in(scene)
+            simulation = simulate(layout, scene_styles, config.sdd_duration, rng, config.sim_dt, config.warmup)
+            per_style = _write_sdd_video(
+                video_dir, layout, simulation, scene_styles, config.sdd_fps, config.sdd_duration
+            )
             summary[f"sdd/{scene}_{video}"] = counts(per_style)
             scales.setdefault(scene, {})[f"video{video}"] = {"scale": layout.meters_per_pixel, "certainty": 1.0}
     scales_text = "".join(
@@ -811,6 +868,15 @@ def write_world(out: str | os.PathLike, seed: int = 0, config: WorldConfig | Non
 
 
 WORLD_MARKER = "world.json"
+
+
+def world_matches(out: str | os.PathLike, seed: int, config: WorldConfig) -> bool:
+    """Whether the world in ``out`` (its ``world.json``) was written by ``write_world(out, seed, config)``. A field
+    the record lacks (a world written before the field existed) counts as that field's default."""
+    record = json.loads((Path(out) / WORLD_MARKER).read_text())
+    as_json = json.loads(json.dumps(asdict(config)))
+    defaults = json.loads(json.dumps(asdict(WorldConfig())))
+    return record.get("seed") == seed and {**defaults, **record.get("config", {})} == as_json
 
 
 def check_world_folder(out: Path) -> None:

@@ -73,12 +73,25 @@ def load_windows_stub():
     )
 
 
-def test_synth_calls_write_world_with_the_seed(parser, monkeypatch, tmp_path, capsys):
+def test_synth_calls_write_world_with_the_seed_and_world(parser, monkeypatch, tmp_path, capsys):
     calls = []
-    monkeypatch.setattr(synthetic, "write_world", lambda out, seed: calls.append((out, seed)) or {"sdd": out / "sdd"})
+    monkeypatch.setattr(
+        synthetic, "write_world", lambda out, seed, config: calls.append((out, seed, config)) or {"sdd": out / "sdd"}
+    )
     run(parser, ["synth", "--out", str(tmp_path / "w"), "--seed", "7"])
-    assert calls == [(tmp_path / "w", 7)]
+    run(parser, ["synth", "--out", str(tmp_path / "s"), "--world", "shared_street"])
+    assert calls == [
+        (tmp_path / "w", 7, synthetic.WORLDS["demo"]),
+        (tmp_path / "s", 0, synthetic.WORLDS["shared_street"]),
+    ]
     assert "peft-motion prepare sdd --root" in capsys.readouterr().out
+
+
+def test_synth_refuses_an_unknown_world_naming_the_worlds(parser, tmp_path, capsys):
+    args = parser.parse_args(["synth", "--out", str(tmp_path / "w"), "--world", "atlantis"])
+    assert args.handler(args) == 2
+    assert "--world: expected one of ['demo', 'shared_street'], got 'atlantis'" in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()
 
 
 def test_every_data_command_has_a_handler(parser):

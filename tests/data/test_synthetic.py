@@ -16,10 +16,12 @@ from peft_motion.data.synthetic import (
     BIKER,
     DEFAULT_STYLES,
     PEDESTRIAN,
+    WORLDS,
     LayoutConfig,
     MotionStyle,
     SemanticClass,
     WorldConfig,
+    world_matches,
     write_world,
 )
 
@@ -156,6 +158,62 @@ def test_styles_change_with_their_parameters(tmp_path):
     config = replace(SMALL, styles=slow_bikers, ind_recordings=())
     windows = sdd.load_windows(write_world(tmp_path, seed=0, config=config)["sdd"], cache_dir=None)
     assert windows.avg_speed[windows.label == "Biker"].mean() < 0.4  # 1 m/s at 0.1 m/px, 30 fps ≈ 0.33 px/frame
+
+
+def _share_under(roots, scene: str, label: str, semantic_class: int) -> float:
+    rows = sdd.read_annotations(roots["sdd"] / "annotations" / scene / "video0" / "annotations.txt")
+    mask = cv2.imread(str(roots["sdd"] / "masks" / f"{scene}_0_mask.png"), cv2.IMREAD_UNCHANGED)
+    under = mask[((rows[:, 2] + rows[:, 4]) / 2).astype(int), ((rows[:, 1] + rows[:, 3]) / 2).astype(int)]
+    return float((under[rows[:, 9] == sdd.LABELS.index(label)] == semantic_class).mean())
+
+
+def test_a_scene_network_moves_one_style_in_that_scene_only(tmp_path):
+    """``scene_networks``: pedestrians walk in the lanes of the ``street`` scene, on the pavements elsewhere; the
+    other scenes' files are those of the world without the street, byte for byte."""
+    plain = replace(SMALL, ind_recordings=())
+    street = replace(plain, sdd_scenes={"plaza": 1, "street": 1}, scene_networks={"street": {"Pedestrian": "road"}})
+    roots = write_world(tmp_path / "street", seed=0, config=street)
+    plain_roots = write_world(tmp_path / "plain", seed=0, config=plain)
+    # in the lanes (the rest: the zebra crossings, painted as pavement, that the lanes run through)
+    assert _share_under(roots, "street", "Pedestrian", SemanticClass.ROAD) > 0.6
+    assert _share_under(roots, "plaza", "Pedestrian", SemanticClass.ROAD) < 0.05
+    for name in ("annotations/plaza/video0/annotations.txt", "masks/plaza_0_mask.png"):
+        assert (roots["sdd"] / name).read_bytes() == (plain_roots["sdd"] / name).read_bytes(), name
+    assert street.styles_in("plaza") == street.styles
+    walker = dict(zip([s.label for s in street.styles], street.styles_in("street")))["Pedestrian"]
+    assert walker.network == "road" and SemanticClass.ROAD in walker.valid_classes
+
+
+@pytest.mark.parametrize(
+    ("networks", "message"),
+    [
+        ({"nowhere": {"Pedestrian": "road"}}, r"scene 'nowhere' is not one of sdd_scenes \['plaza'\]"),
+        ({"plaza": {"Unicorn": "road"}}, r"label 'Unicorn' is not a style; expected one of \['Biker'"),
+        ({"plaza": {"Pedestrian": "sky"}}, r"\['plaza'\]\['Pedestrian'\]: expected one of \['pavement', 'road'\]"),
+    ],
+)
+def test_bad_scene_networks_are_refused_naming_what_exists(networks, message):
+    with pytest.raises(ValueError, match=message):
+        replace(SMALL, scene_networks=networks)
+
+
+def test_world_matches_its_seed_and_config_and_reads_old_records(tmp_path):
+    import json
+
+    write_world(tmp_path, seed=0, config=replace(SMALL, ind_recordings=()))
+    assert world_matches(tmp_path, 0, replace(SMALL, ind_recordings=()))
+    assert not world_matches(tmp_path, 1, replace(SMALL, ind_recordings=()))
+    assert not world_matches(tmp_path, 0, SMALL)
+    record = json.loads((tmp_path / "world.json").read_text())
+    del record["config"]["scene_networks"]  # a world written before the field existed
+    (tmp_path / "world.json").write_text(json.dumps(record))
+    assert world_matches(tmp_path, 0, replace(SMALL, ind_recordings=()))
+
+
+def test_the_shared_street_world_adds_one_scene_to_the_demo_world():
+    demo, street = WORLDS["demo"], WORLDS["shared_street"]
+    assert {**demo.sdd_scenes, "street": 1} == street.sdd_scenes
+    assert replace(street, sdd_scenes=demo.sdd_scenes, scene_networks={}) == demo
 
 
 @pytest.mark.slow

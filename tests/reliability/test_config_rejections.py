@@ -140,7 +140,23 @@ def test_a_generated_synthetic_world_is_said_in_one_line(tiny_experiment, tmp_pa
     ensure_synthetic_world(config)
     lines = [line for line in capfd.readouterr().err.splitlines() if "generated" in line]
     assert lines == [
-        f"peft-motion: data.root {tmp_path / 'wrold'} held no synthetic world: generated a new one there (seed 0)"
+        f"peft-motion: data.root {tmp_path / 'wrold'} held no synthetic world: generated a new one there ('demo', seed 0)"
     ]
     ensure_synthetic_world(config)  # already there: silent
     assert "generated" not in capfd.readouterr().err
+
+
+def test_an_unknown_synthetic_world_is_refused_naming_the_worlds(tiny_experiment):
+    with pytest.raises(ConfigError, match=r"data.synthetic_world.*expected one of \['demo', 'shared_street'\]"):
+        load_experiment_config(tiny_experiment, {"data": {"synthetic_world": "atlantis"}})
+
+
+def test_a_world_other_than_the_named_one_is_refused(tiny_experiment):
+    """The tiny world is not the demo world: naming ``demo`` over it must not silently use it."""
+    from peft_motion.training.datasets.windows import ensure_synthetic_world
+
+    config = load_experiment_config(tiny_experiment)
+    ensure_synthetic_world(config)  # unnamed: the world there is used as it is
+    config = load_experiment_config(tiny_experiment, {"data": {"synthetic_world": "demo"}})
+    with pytest.raises(ConfigError, match=r"holds another synthetic world than 'demo' with seed 0"):
+        ensure_synthetic_world(config)

@@ -82,21 +82,29 @@ class ExperimentData:
 
 
 def ensure_synthetic_world(config: ExperimentConfig) -> Path:
-    """Generate the embedded synthetic world at the data root unless it is already there (saying so in one line on
-    stderr, so that a mistyped ``data.root`` is seen); returns its SDD root."""
-    from peft_motion.data.synthetic import write_world
+    """Generate the synthetic world of ``data.synthetic_world`` (default ``demo``) at the data root unless one is
+    already there (saying so in one line on stderr, so that a mistyped ``data.root`` is seen); returns its SDD root.
+    A world already there is used as it is, unless ``data.synthetic_world`` is set and the world differs from it."""
+    from peft_motion.data.synthetic import WORLDS, world_matches, write_world
 
     root = config.data_root
-    if not (root / "world.json").is_file():
-        seed = config.data.synthetic_seed or 0
-        try:
-            write_world(root, seed=seed)
-        except FileExistsError as error:
-            raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
-        print(
-            f"peft-motion: data.root {root} held no synthetic world: generated a new one there (seed {seed})",
-            file=sys.stderr,
-        )
+    name = config.data.synthetic_world or "demo"
+    seed = config.data.synthetic_seed or 0
+    if (root / "world.json").is_file():
+        if config.data.synthetic_world is not None and not world_matches(root, seed, WORLDS[name]):
+            raise ConfigError(
+                f"{config.path}: field 'data.synthetic_world': {root} holds another synthetic world than "
+                f"{name!r} with seed {seed} (its world.json); choose a new data.root for it"
+            )
+        return root / "sdd"
+    try:
+        write_world(root, seed=seed, config=WORLDS[name])
+    except FileExistsError as error:
+        raise ConfigError(f"{config.path}: field 'data.root': {error}") from None
+    print(
+        f"peft-motion: data.root {root} held no synthetic world: generated a new one there ({name!r}, seed {seed})",
+        file=sys.stderr,
+    )
     return root / "sdd"
 
 

@@ -75,7 +75,10 @@ class DataConfig:
     selections and ``raster`` for the raster options (``peft_motion.training.datasets.level5``). ``split_seed`` seeds the
     source split and the target's validation/test/pool split; ``split_seeds`` (distinct integers), when set,
     makes a benchmark repeat the target split once per seed (the base and its source split stay those of
-    ``split_seed``), so that its spread includes which windows were drawn.
+    ``split_seed``), so that its spread includes which windows were drawn. For ``dataset: synthetic``, a ``root``
+    without a world gets one generated there: ``synthetic_world`` (a name of ``peft_motion.data.synthetic.WORLDS``;
+    default ``demo``) with ``synthetic_seed`` (default 0); a ``root`` that holds a world is used as it is, unless
+    ``synthetic_world`` is set and names another world or seed (then a clear error).
     """
 
     dataset: str = "sdd"
@@ -94,6 +97,7 @@ class DataConfig:
     split_seed: int = 1
     split_seeds: tuple[int, ...] | None = None
     synthetic_seed: int | None = None
+    synthetic_world: str | None = None
     segmentation: str | None = None
     segmentation_trust_pickle: bool = False
     masks: str | None = None
@@ -613,6 +617,13 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
         data.target_test = _number(path, "data.target_test", data.target_test, low=0)
     if data.synthetic_seed is not None:
         data.synthetic_seed = _number(path, "data.synthetic_seed", data.synthetic_seed, integer=True, low=0)
+    if data.synthetic_world is not None:
+        from peft_motion.data.synthetic import WORLDS
+
+        if data.synthetic_world not in WORLDS:
+            raise _fail(
+                path, "data.synthetic_world", f"expected one of {sorted(WORLDS)}, got {data.synthetic_world!r}"
+            )
     for section, name in (("pretrain", "max_train_windows"), ("evaluation", "max_test_windows")):
         value = getattr(getattr(config, section), name)
         if value is not None:
