@@ -168,13 +168,13 @@ def plot_learning_curves(curves: Sequence[Sequence[dict]], metric: str, selected
     """Several runs' learning curves (one list of :class:`~peft_motion.training.trainer.LearningCurve` points per
     seed) on one axis against the epoch: the validation ``metric`` (e.g. ``eval_min_fde_20``) as the mean over the
     runs that reached each epoch with a band of ± one std, each run thin behind it; the mean training ``loss`` on a
-    second axis; the ``selected`` epochs (one per run, None for the last) marked on the mean curve. Epoch 0 is the
-    base before any step."""
+    second axis, with the mean validation ``eval_loss`` (dotted) where the curves carry it; the ``selected`` epochs
+    (one per run, None for the last) marked on the mean curve. Epoch 0 is the base before any step."""
     from matplotlib.figure import Figure
 
     figure = Figure(figsize=(6.5, 3.8), dpi=100)
     ax = figure.add_subplot()
-    by_epoch, losses = {}, {}
+    by_epoch, losses, val_losses = {}, {}, {}
     for points in curves:
         xs = [float(p["epoch"]) for p in points if metric in p]
         ax.plot(xs, [p[metric] for p in points if metric in p], color="tab:blue", alpha=0.25, linewidth=0.8)
@@ -183,6 +183,8 @@ def plot_learning_curves(curves: Sequence[Sequence[dict]], metric: str, selected
                 by_epoch.setdefault(round(float(p["epoch"]), 6), []).append(float(p[metric]))
             if "loss" in p:
                 losses.setdefault(round(float(p["epoch"]), 6), []).append(float(p["loss"]))
+            if "eval_loss" in p:
+                val_losses.setdefault(round(float(p["epoch"]), 6), []).append(float(p["eval_loss"]))
     epochs = sorted(by_epoch)
     mean = np.array([np.mean(by_epoch[e]) for e in epochs])
     std = np.array([np.std(by_epoch[e]) for e in epochs])
@@ -193,12 +195,17 @@ def plot_learning_curves(curves: Sequence[Sequence[dict]], metric: str, selected
     ax.set_xlabel("epoch (0: the base before any step)")
     ax.set_ylabel("validation error (original px)")
     ax.grid(alpha=0.3)
-    if losses:
+    if losses or val_losses:
         loss_ax = ax.twinx()
-        loss_epochs = sorted(losses)
-        loss_ax.plot(loss_epochs, [np.mean(losses[e]) for e in loss_epochs], color="tab:gray", linestyle="--")
-        loss_ax.set_ylabel("training loss (mean over runs)", color="tab:gray")
+        for values, style, name in ((losses, "--", "training loss"), (val_losses, ":", "validation loss")):
+            loss_epochs = sorted(values)
+            loss_ax.plot(
+                loss_epochs, [np.mean(values[e]) for e in loss_epochs], color="tab:gray", linestyle=style, label=name
+            )
+        loss_ax.set_ylabel("loss (mean over runs)", color="tab:gray")
         loss_ax.ticklabel_format(axis="y", useOffset=False)
+        if val_losses:
+            loss_ax.legend(fontsize=8, loc="upper center")
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(title or f"{len(curves)} runs", fontsize=10)
     figure.tight_layout()

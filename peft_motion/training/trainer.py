@@ -129,8 +129,9 @@ class LearningCurve(TrainerCallback):
     """Writes the validation curve (``learning_curve.json`` and a ``learning_curve.png`` of ADE / FDE per
     evaluation) into the Trainer's output folder after every evaluation; ``copy_to`` copies them next to a model.
 
-    Each point has ``step``, ``epoch``, the validation metrics and ``loss``, the mean training loss logged at that
-    step (absent at step 0, the base before any step, which ``eval_on_start`` evaluates)."""
+    Each point has ``step``, ``epoch``, the validation metrics, ``eval_loss`` where the validation reports it
+    (``MotionTrainer(validation_loss=True)``) and ``loss``, the mean training loss logged at that step (absent at
+    step 0, the base before any step, which ``eval_on_start`` evaluates)."""
 
     NAMES = ("learning_curve.json", "learning_curve.png")
 
@@ -150,7 +151,7 @@ class LearningCurve(TrainerCallback):
             {
                 "step": entry["step"],
                 "epoch": entry.get("epoch") or 0.0,
-                **{k: v for k, v in entry.items() if k.startswith(self.metric_prefix)},
+                **{k: v for k, v in entry.items() if k.startswith(self.metric_prefix) or k == "eval_loss"},
                 **({"loss": losses[entry["step"]]} if entry["step"] in losses else {}),
             }
             for entry in state.log_history
@@ -201,6 +202,10 @@ class MotionTrainer(Trainer):
             ``fde`` (it samples the goals only and reports ``eval_min_fde_K``: no trajectory decoding, which is most
             of a forecast's cost; select with ``metric_for_best_model="min_fde_K"``). Test evaluations (another
             ``metric_key_prefix``) and ``predict`` always forecast whole trajectories.
+        validation_loss: the per-epoch validation also reports ``eval_loss``, the training objective on the
+            validation windows (one more forward per batch; it draws no random numbers, so the top-K errors and the
+            selection are those without it). It tells a model that fits the target worse (the loss rises) from one
+            whose samples cover the truth worse while it fits better (the loss falls, the top-K error rises).
         precision: ``fp32``, ``bf16`` (the forward passes of training, evaluation and ``predict`` under a bfloat16
             autocast; loss, sampling and k-means stay float32) or ``auto``, the default (``bf16`` where the device
             computes it natively, e.g. a CPU with AMX; else ``fp32``). ``self.precision`` holds the resolved value.
@@ -233,6 +238,7 @@ class MotionTrainer(Trainer):
         keep_freed_memory: bool = True,
         batching: str = "random",
         validation_metric: str = "ade",
+        validation_loss: bool = False,
         **kwargs,
     ):
         if validation_metric not in VALIDATION_METRICS:
@@ -248,7 +254,9 @@ class MotionTrainer(Trainer):
         self.keep_freed_memory = keep_freed_memory
         self.batching = batching
         self.validation_metric = validation_metric
+        self.validation_loss = validation_loss
         self._goals_only = False
+        self._with_loss = False
         self._checked_batches: set[tuple[str, ...]] = set()
         self._evaluated_task = HEATMAP  # the task of the last forecast batch: whose errors window_errors computes
         if channels_last is None:
@@ -408,11 +416,12 @@ class MotionTrainer(Trainer):
         """The Trainer's evaluation; with ``validation_metric="fde"`` the per-epoch validation (prefix ``eval``)
         samples goals only (no trajectory decoding) and reports ``min_fde_K`` alone."""
         self._goals_only = self.validation_metric == "fde" and metric_key_prefix == "eval"
+        self._with_loss = self.validation_loss and metric_key_prefix == "eval"
         try:
             with memory.keep_freed_memory(self.keep_freed_memory):
                 return super().evaluate(eval_dataset, ignore_keys=ignore_keys, metric_key_prefix=metric_key_prefix)
         finally:
-            self._goals_only = False
+            self._goals_only = self._with_loss = False
 
     def predict(self, *args, goals_only: bool = False, **kwargs):
         """The Trainer's ``predict``; with ``goals_only`` the forecasts are the sampled goals alone (no trajectory
@@ -439,11 +448,12 @@ class MotionTrainer(Trainer):
         with torch.no_grad():
             if prediction_loss_only:
                 return self.compute_loss(model, inputs).detach(), None, None
+            loss = self.compute_loss(model, inputs).detach() if self._with_loss else None
             rounds = self._forecast_rounds(task, model, inputs)
         outputs = tuple(torch.stack([r[i] for r in rounds], dim=1) for i in range(len(rounds[0])))
         if self.num_rounds == 1:
             outputs = tuple(output[:, 0] for output in outputs)
-        return None, outputs, task.ground_truth(inputs)
+        return loss, outputs, task.ground_truth(inputs)
 
     def _forecast_rounds(self, task, model, inputs) -> list[tuple[torch.Tensor, ...]]:
         """One ``(trajectories, goals)`` (or ``(goals,)``) per sampling round, from the batch's task; the

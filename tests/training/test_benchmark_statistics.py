@@ -112,3 +112,34 @@ def test_paired_against_names_the_reference_method_and_reruns_nothing(tiny_exper
 def test_paired_against_must_name_a_method(tiny_experiment):
     with pytest.raises(ConfigError, match=r"evaluation.paired_against.*\['full', 'mosa'\], got 'ft'"):
         load_experiment_config(tiny_experiment, overrides=parse_setting("evaluation.paired_against=ft"))
+
+
+def test_validation_loss_joins_the_curve_and_changes_no_error_selection_or_digest(tiny_experiment, tmp_path):
+    """``evaluation.val_loss``: every epoch's validation also has ``eval_loss``; the top-K curve, the selected epoch
+    and the test errors are those of the run without it, and so is the run's settings digest."""
+    from peft_motion.training.benchmark.provenance import adaptation_settings, settings_digest
+
+    runs = {}
+    for name, extra in (("plain", []), ("with_loss", ["--set", "evaluation.val_loss=true"])):
+        out = tmp_path / name
+        argv = ["benchmark", str(tiny_experiment), "--methods", "mosa", "--output-dir", str(out), *extra]
+        assert main(argv) == 0
+        config = load_experiment_config(tiny_experiment)
+        record = ResultsLog(out / "results.jsonl").load()["mosa/n4/seed1"]
+        curve = json.loads((out / "runs" / "mosa/n4/seed1/learning_curve.json").read_text())
+        runs[name] = record, curve
+    (plain, plain_curve), (with_loss, loss_curve) = runs["plain"], runs["with_loss"]
+    assert all("eval_loss" not in point for point in plain_curve)
+    assert all(np.isfinite(point["eval_loss"]) and point["eval_loss"] > 0 for point in loss_curve)
+    assert len({point["eval_loss"] for point in loss_curve}) > 1  # it moves with training
+    drop = ("eval_loss",)
+    assert [{k: v for k, v in p.items() if k not in drop} for p in loss_curve] == plain_curve
+    assert with_loss["selected_epoch"] == plain["selected_epoch"] and with_loss["metrics"] == plain["metrics"]
+    config = load_experiment_config(tiny_experiment)
+    method = config.method("mosa")
+    loss_config = load_experiment_config(tiny_experiment, overrides=parse_setting("evaluation.val_loss=true"))
+    digests = [settings_digest(adaptation_settings(c, method, 4, 1, tmp_path)) for c in (config, loss_config)]
+    assert (
+        digests[0] == digests[1]
+        and "synthetic_world" not in adaptation_settings(config, method, 4, 1, tmp_path)["data"]
+    )

@@ -206,6 +206,7 @@ def train(
         precision=config.precision,
         batching=settings.batching,
         validation_metric=evaluation.val_metric,
+        validation_loss=evaluation.val_loss,
         callbacks=[*callbacks, LearningCurve()] if evaluate_each_epoch else [],
     )
     trainer.train(resume_from_checkpoint=last)

@@ -41,8 +41,10 @@ def _fields(obj, drop=()) -> dict:
 
 
 def _data_fields(config) -> dict:
-    """The data section without ``split_seeds``: each run is keyed by its own target split (``target_split``)."""
-    return _fields(config.data, drop=("split_seeds",))
+    """The data section without ``split_seeds`` (each run is keyed by its own target split, ``target_split``) and
+    without ``synthetic_world`` when it is unset (the runs logged before the field existed keep their digests)."""
+    unset = ("synthetic_world",) if config.data.synthetic_world is None else ()
+    return _fields(config.data, drop=("split_seeds", *unset))
 
 
 def pretrain_settings(config) -> dict:
@@ -68,7 +70,8 @@ def generalization_settings(config, pretrained: Path) -> dict:
     return {
         "pretrained": pretrained_identity(config, pretrained),
         "data": _data_fields(config),
-        "evaluation": _fields(config.evaluation, drop=("paired_against",)),  # a table setting, not a run's
+        # paired_against is a table setting; val_loss adds a curve and changes no error or selection
+        "evaluation": _fields(config.evaluation, drop=("paired_against", "val_loss")),
         "precision": config.precision,
     }
 

@@ -192,6 +192,9 @@ class EvaluationConfig:
     decoding, several times cheaper per validation). Test metrics are always both. ``paired_against`` names the
     method every cell is also compared with, paired, in the tables (default: the first full fine-tuning method);
     it changes the tables only, not a run (``--tabulate-only --set evaluation.paired_against=NAME`` re-tabulates).
+    ``val_loss`` makes the per-epoch validation also report the training objective on the validation windows
+    (``eval_loss`` in each run's learning curve and figure); it changes no error and no selection, so it is left
+    out of the runs' settings digests.
     """
 
     num_samples: int = 20
@@ -201,6 +204,7 @@ class EvaluationConfig:
     plot_scenes: int = 4
     max_test_windows: int | None = None
     paired_against: str | None = None
+    val_loss: bool = False
 
 
 @dataclass
@@ -649,6 +653,7 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
     for name in ("num_samples", "num_rounds", "val_rounds"):
         setattr(evaluation, name, _number(path, f"evaluation.{name}", getattr(evaluation, name), integer=True, low=1))
     evaluation.plot_scenes = _number(path, "evaluation.plot_scenes", evaluation.plot_scenes, integer=True, low=0)
+    evaluation.val_loss = _boolean(path, "evaluation.val_loss", evaluation.val_loss)
     names = [m.name for m in config.adapt.methods]
     if evaluation.paired_against is not None and evaluation.paired_against not in names:
         raise _fail(
