@@ -143,3 +143,14 @@ def test_validation_loss_joins_the_curve_and_changes_no_error_selection_or_diges
         digests[0] == digests[1]
         and "synthetic_world" not in adaptation_settings(config, method, 4, 1, tmp_path)["data"]
     )
+
+
+def test_a_count_of_test_windows_keeps_its_type_in_the_digests(tiny_experiment):
+    """``data.target_test: 8`` is digested as 8, not 8.0: the runs logged before the load-time checks (issue 27)
+    keep their digests, and an ablation resumed on a later commit reruns nothing."""
+    from peft_motion.training.benchmark.provenance import pretrain_settings
+
+    config = load_experiment_config(tiny_experiment)
+    assert type(config.data.target_test) is int and json.dumps(pretrain_settings(config)["data"]["target_test"]) == "8"
+    fraction = load_experiment_config(tiny_experiment, overrides=parse_setting("data.target_test=0.25"))
+    assert fraction.data.target_test == 0.25
