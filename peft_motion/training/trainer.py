@@ -436,7 +436,8 @@ class MotionTrainer(Trainer):
     def prediction_step(self, model, inputs, prediction_loss_only, ignore_keys=None):
         """Loss only, or the sampled forecasts and their ground truth.
 
-        Returns ``(None, (trajectories, goals), (future, pixel_scale, availability, sample_id))``: ``trajectories
+        Returns ``(loss, (trajectories, goals), (future, pixel_scale, availability, sample_id))``: ``loss`` the
+        training objective in a per-epoch validation with ``validation_loss`` (else ``None``), ``trajectories
         (B, K, T, 2)`` and ``goals (B, K, 2)`` in model pixels (with ``num_rounds > 1`` a rounds axis after B),
         ``future (B, T, 2)`` in model pixels, ``pixel_scale (B,)`` to original units, ``availability (B, T)``
         (all ones but for Level 5 targets) and each window's ``sample_id``. ``compute_metrics`` and ``Trainer.predict``
