@@ -3,10 +3,12 @@
 # Y-Net-Mod base learns the plaza pedestrians; two style shifts then ask for different groups (the paper's
 # Y-Net-Mod tables: [A] for an agent-style shift, [S+F] for a scene shift):
 #   - agent shift (this file): cyclists in the same plaza layout;
-#   - scene shift (experiments/group_selection.sh: --set data.target=...): pedestrians in the unseen junction layout.
+#   - scene shift (experiments/group_selection.sh: --set data.target=...): pedestrians in the unseen junction layout;
+#   - street shift (the same script): pedestrians walking in the lanes of the `street` scene of the `shared_street`
+#     world (data.synthetic_world), a scene shift this base fails on.
 # Every non-empty subset of {scene, agent, fusion} is a manual method, beside the three selectors (sensitivity,
 # probe-and-prune, exhaustive), all with the demo's MoSA settings (rank 1, 3e-3, the smoothed selection over 9).
-# Run both shifts with `bash experiments/group_selection.sh` (resumable).
+# Run the three shifts with `bash experiments/group_selection.sh` (resumable).
 name: synthetic_group_selection
 torch_threads: 1
 workers: 2
