@@ -1,6 +1,6 @@
 # Issue 29: does the automatic choice of MoSA's module groups find the right ones where the truth is known?
 # The generated world of `make demo` (seed 0: the plaza layout in two videos, the junction layout in one). A
-# Y-Net-Mod base learns the plaza pedestrians; two style shifts then ask for different groups (the paper's
+# Y-Net-Mod base learns the plaza pedestrians; three style shifts then ask for different groups (the paper's
 # Y-Net-Mod tables: [A] for an agent-style shift, [S+F] for a scene shift):
 #   - agent shift (this file): cyclists in the same plaza layout;
 #   - scene shift (experiments/group_selection.sh: --set data.target=...): pedestrians in the unseen junction layout;
