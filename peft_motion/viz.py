@@ -198,6 +198,8 @@ def plot_learning_curves(curves: Sequence[Sequence[dict]], metric: str, selected
     if losses or val_losses:
         loss_ax = ax.twinx()
         for values, style, name in ((losses, "--", "training loss"), (val_losses, ":", "validation loss")):
+            if not values:
+                continue
             loss_epochs = sorted(values)
             loss_ax.plot(
                 loss_epochs, [np.mean(values[e]) for e in loss_epochs], color="tab:gray", linestyle=style, label=name

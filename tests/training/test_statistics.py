@@ -47,10 +47,10 @@ def test_interval_covers_a_known_shift_and_excludes_zero(shift):
 
 def test_interval_excludes_zero_only_when_it_should():
     """With no shift, a 95 % interval excludes 0 in about 5 % of generated benchmarks, a 50 % one in about half of
-    them: on the same 100 samples, 1-13 false alarms at 95 % and 35-65 at 50 % (each bound crossed with probability
-    < 1 % at the nominal rate). Each interval must also be the mean's: on normal errors the bootstrap interval holds
-    the sample mean and its width is within 25 % of Student's t interval at the same level (measured: 0.84-1.11
-    times). An interval that ignored its confidence level, was centred elsewhere or never excluded 0, fails."""
+    them: on the same 100 samples, each count of false alarms must pass a two-sided binomial test at 1 % against its
+    nominal rate (measured: 10 at 95 %, 53 at 50 %). Each interval must also be the mean's: on normal errors the
+    bootstrap interval holds the sample mean and its width is within 25 % of Student's t interval at the same level
+    (measured: 0.84-1.11 times). An interval that ignored its confidence level, was centred elsewhere or never excluded 0, fails."""
     from scipy import stats
 
     rng = np.random.default_rng(1)
@@ -66,8 +66,12 @@ def test_interval_excludes_zero_only_when_it_should():
     at_95_intervals, at_50_intervals = intervals(0.95), intervals(0.50)
     at_95 = sum(r.excludes_zero for r in at_95_intervals)
     at_50 = sum(r.excludes_zero for r in at_50_intervals)
-    assert 1 <= at_95 <= 13
-    assert 35 <= at_50 <= 65
+    # The false-alarm counts must be those of intervals at their nominal level: a two-sided binomial test of each
+    # count against 100 draws at 5 % / 50 % must not reject at 1 % (an interval at another level, e.g. 50 % labelled
+    # 95 %, gives ~50 false alarms and fails); an interval that never excludes 0 fails too.
+    assert at_95 > 0 and stats.binomtest(at_95, 100, 0.05).pvalue > 0.01, at_95
+    assert stats.binomtest(at_50, 100, 0.50).pvalue > 0.01, at_50
+    assert at_95 < at_50
     for confidence, results in ((0.95, at_95_intervals), (0.50, at_50_intervals)):
         assert all(r.low < s.mean() < r.high for r, s in zip(results, samples))
         ratios = width_ratios(confidence, results)

@@ -619,7 +619,7 @@ def _check_sections(config: ExperimentConfig, raw: dict) -> None:
         data.split_seeds = seeds
     if data.target_test is not None:
         # a count stays an int (a fraction a float): the runs' settings digests hold the value as written
-        count = isinstance(data.target_test, int) and not isinstance(data.target_test, bool)
+        count = isinstance(data.target_test, int)  # a bool is refused by _number either way
         data.target_test = _number(path, "data.target_test", data.target_test, integer=count, low=0)
     if data.synthetic_seed is not None:
         data.synthetic_seed = _number(path, "data.synthetic_seed", data.synthetic_seed, integer=True, low=0)
