@@ -15,7 +15,7 @@
 # - Adam 3e-4 (the authors' 1e-4 for whole scenes; a crop's heatmap is 16x smaller), x0.1 after 2 epochs,
 #   2.5 epochs (about 16,140 steps); no gradient clipping (as the authors); predictor bias -log(128^2) so that
 #   training starts below the BCE plateau.
-# - bf16 autocast and channels_last (this CPU has AMX-BF16; see bench/bench_pretrain.py).
+# - bf16 autocast and channels_last (this CPU has AMX-BF16; see bench/bench_precision.py).
 name: sdd_trajnet
 torch_threads: 2
 precision: bf16

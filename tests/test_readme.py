@@ -68,3 +68,26 @@ def test_without_import_peft_motion_the_libraries_say_what_the_readme_quotes(tmp
     readme = (REPO / "README.md").read_text()
     assert "does not recognize this architecture" in done.stdout and "does not recognize this architecture" in readme
     assert "KeyError 'MOSA'" in done.stdout and "`KeyError: 'MOSA'`" in readme
+
+
+DOCUMENTED_PATH = re.compile(
+    r"\b(?:bench|experiments|tutorials|model_zoo|peft_motion|tests)/[A-Za-z0-9_./-]*[A-Za-z0-9_]"
+)
+
+
+def test_every_repository_path_the_docs_and_configs_name_exists():
+    """A file renamed or never written leaves no dangling pointer in a README, a config, a script or a notebook."""
+    documents = [
+        path
+        for pattern in ("*.md", "*.yaml", "*.sh", "*.ipynb", "Makefile", "pyproject.toml")
+        for path in REPO.rglob(pattern)
+        if not {".venv", "runs", ".git", "build"} & set(path.relative_to(REPO).parts)
+    ]
+    assert any(path.name == "sdd_trajnet.yaml" for path in documents)
+    dangling = sorted(
+        f"{path.relative_to(REPO)}: {named}"
+        for path in documents
+        for named in set(DOCUMENTED_PATH.findall(path.read_text()))
+        if not (REPO / named).exists()
+    )
+    assert not dangling, "paths named but absent:\n" + "\n".join(dangling)
