@@ -130,6 +130,12 @@ def add_training_commands(subparsers) -> None:
         help="run nothing: write the table from results.jsonl and every shard's log",
     )
     benchmark.add_argument(
+        "--revalidate",
+        action="store_true",
+        help="train nothing: re-read the validation error of every logged run's kept model with fresh goal draws "
+        "(revalidation.jsonl, resumable) and write validation_table.md/.csv, where settings are compared",
+    )
+    benchmark.add_argument(
         "--methods",
         nargs="+",
         default=None,
@@ -436,7 +442,9 @@ def _benchmark(args) -> int:
         config.adapt.seeds = tuple(args.seeds)
     if args.methods is not None:
         config.adapt.methods = [config.method(name) for name in args.methods]
-    result = run_benchmark(config, resume=args.resume, shard=args.shard, tabulate_only=args.tabulate_only)
+    result = run_benchmark(
+        config, resume=args.resume, shard=args.shard, tabulate_only=args.tabulate_only, revalidate=args.revalidate
+    )
     if args.shard:
         k, n = args.shard
         print(f"Shard {k}/{n}: {result.ran} ran, {result.skipped} already done (of the whole plan)")

@@ -154,3 +154,41 @@ def test_a_count_of_test_windows_keeps_its_type_in_the_digests(tiny_experiment):
     assert type(config.data.target_test) is int and json.dumps(pretrain_settings(config)["data"]["target_test"]) == "8"
     fraction = load_experiment_config(tiny_experiment, overrides=parse_setting("data.target_test=0.25"))
     assert fraction.data.target_test == 0.25
+
+
+def test_revalidation_rereads_each_kept_model_on_validation_with_fresh_draws(tiny_experiment, tmp_path, capsys):
+    """``--revalidate``: one row per run (the base as the generalization row), on the validation windows, with the
+    draws of ``peft-motion evaluate --seed <run seed + 1000>`` on the kept model; tabulated; resumed, not rerun."""
+    from peft_motion.training.benchmark.revalidation import REVALIDATION_SEED_OFFSET
+
+    argv = ["benchmark", str(tiny_experiment), "--set", "evaluation.num_rounds=2"]
+    assert main(argv) == 0
+    assert main([*argv, "--revalidate"]) == 0
+    printed = capsys.readouterr().out
+    config = load_experiment_config(tiny_experiment)
+    log = config.output_dir / "revalidation.jsonl"
+    rows = ResultsLog(log).load()
+    assert sorted(rows) == ["full/n4/seed1", "generalization/n0/seed1", "mosa/n4/seed1"]
+    validation_ids = SplitData(config)(None).target_val.indices.tolist()
+    for row in rows.values():
+        assert row["per_window"]["ids"] == validation_ids
+        assert np.asarray(row["per_window"]["min_fde_5"]).shape == (len(validation_ids), 2)
+    test_run = ResultsLog(config.output_dir / "results.jsonl").load()["generalization/n0/seed1"]
+    assert rows["generalization/n0/seed1"]["per_window"] != test_run["validation"]  # not the selection's draws
+    assert rows["mosa/n4/seed1"]["metrics"] != rows["generalization/n0/seed1"]["metrics"]  # the adapted model
+    out = tmp_path / "mosa_val.json"
+    seed = 1 + REVALIDATION_SEED_OFFSET
+    model = config.output_dir / "runs" / "mosa/n4/seed1" / "model"
+    evaluate = ["evaluate", str(tiny_experiment), "--checkpoint", str(model), "--split", "target_val"]
+    assert main([*evaluate, "--seed", str(seed), "--rounds", "2", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["min_fde_5"] == pytest.approx(rows["mosa/n4/seed1"]["metrics"]["min_fde_5"])
+    table = (config.output_dir / "validation_table.md").read_text()
+    assert table.startswith("**Target validation windows, re-read**") and "paired differences" in table
+    assert "constant velocity" in table and table in printed and "same validation windows" in table
+    assert "Validation sampling noise: ±" in table and "test windows" not in table
+    lines = log.read_text().splitlines()
+    assert main([*argv, "--revalidate"]) == 0
+    assert log.read_text().splitlines() == lines  # logged rows are reused
+    capsys.readouterr()
+    assert main([*argv, "--revalidate", "--shard", "1/2"]) == 2
+    assert "--revalidate reads the logged runs" in capsys.readouterr().err

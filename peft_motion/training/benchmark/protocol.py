@@ -266,6 +266,7 @@ def run_benchmark(
     resume: bool = True,
     shard: tuple[int, int] | None = None,
     tabulate_only: bool = False,
+    revalidate: bool = False,
 ) -> BenchmarkResult:
     """Run (or finish) the benchmark of ``config`` and write its tables.
 
@@ -278,12 +279,19 @@ def run_benchmark(
     job array over a shared folder), the first to need the pretrained model trains it while the others wait. A whole
     run afterwards (or ``tabulate_only``, which runs nothing) reads every shard's log, runs what is still missing and
     writes the one table.
+
+    ``revalidate`` trains nothing either: it re-reads the validation error of every logged run's kept model with
+    fresh draws (``peft_motion.training.benchmark.revalidation``) and writes ``validation_table.md`` / ``.csv``, on
+    which settings are compared; the returned result names those files.
     """
     from peft_motion.training.benchmark.lock import OutputDirLock
     from peft_motion.training.benchmark.provenance import move_aside
 
     if shard is not None and not (len(shard) == 2 and 1 <= shard[0] <= shard[1]):
         raise ConfigError(f"--shard: expected K/N with 1 <= K <= N, got {shard}")
+    if revalidate and (shard or not resume):
+        raise ConfigError("--revalidate reads the logged runs: run it without --shard / --no-resume")
+    tabulate_only = tabulate_only or revalidate
     state = PartialState()
     splits = SplitData(config, data)
     data = splits(split_seeds(config)[0])
@@ -330,6 +338,8 @@ def run_benchmark(
     progress.close()
     records = list(_load_all(results_logs(config.output_dir), digests).values())
     paths, plots = (None, None, ""), []
+    if revalidate:
+        return _revalidate(config, records, splits, pretrained, len(done))
     if state.is_main_process and not shard:
         metrics = _table_metrics(records, config.evaluation.num_samples)
         paths = write_tables(
@@ -359,20 +369,49 @@ def run_benchmark(
     )
 
 
+def _revalidate(config: ExperimentConfig, records: list[dict], splits: SplitData, pretrained: Path, logged: int):
+    """``run_benchmark(..., revalidate=True)``: the validation re-read of the logged runs, tabulated."""
+    from peft_motion.training.benchmark.revalidation import LOG_NAME, REVALIDATION_SEED_OFFSET, revalidate
+
+    rows = revalidate(config, records, splits, pretrained)
+    k = config.evaluation.num_samples
+    goals_only = config.evaluation.val_metric == "fde"
+    metrics = (f"min_fde_{k}",) if goals_only else _table_metrics(rows, k)
+    caption = (
+        f"**Target validation windows, re-read** with fresh goal draws (each run's seed + {REVALIDATION_SEED_OFFSET}, "
+        f"{config.evaluation.num_rounds} rounds{', goals only' if goals_only else ''}) for the model each run kept: "
+        "compare settings here, not on the test tables."
+    )
+    md, csv_path, markdown = write_tables(
+        rows,
+        config.output_dir,
+        metrics=metrics,
+        methods=[m.name for m in config.adapt.methods],
+        unit=_metric_unit(config, metrics),
+        references=constant_velocity_rows([splits(split) for split in split_seeds(config)], k, "target_val"),
+        paired_against=config.evaluation.paired_against or _full_fine_tuning(config),
+        val_rounds=config.evaluation.val_rounds,
+        stem="validation_table",
+        windows="validation",
+        caption=caption,
+    )
+    return BenchmarkResult(config.output_dir / LOG_NAME, md, csv_path, markdown, pretrained, 0, logged)
+
+
 def _full_fine_tuning(config: ExperimentConfig) -> str | None:
     """The name of the benchmark's first full fine-tuning method: the second reference of the paired comparisons."""
     return next((m.name for m in config.adapt.methods if m.method == "full"), None)
 
 
-def constant_velocity_rows(splits: list, k: int) -> dict[str, dict[str, float]]:
-    """Constant velocity on the target test set of each split's data, averaged over the splits, as table rows: one
-    guess, and the ``k``-guess fan (each scored with the table's top-``k`` metric names). Empty for data without
-    trajectories in pixels (Level 5)."""
+def constant_velocity_rows(splits: list, k: int, split: str = "target_test") -> dict[str, dict[str, float]]:
+    """Constant velocity on the ``split`` windows (the target test set) of each split's data, averaged over the
+    splits, as table rows: one guess, and the ``k``-guess fan (each scored with the table's top-``k`` metric names).
+    Empty for data without trajectories in pixels (Level 5)."""
     from peft_motion.baselines import CV_FAN, constant_velocity_baselines
 
     if not splits or any(not hasattr(getattr(data, "windows", None), "xy") for data in splits):
         return {}
-    scores = [constant_velocity_baselines(d.windows, d.target_test.indices, k) for d in splits]
+    scores = [constant_velocity_baselines(d.windows, getattr(d, split).indices, k) for d in splits]
     spread = f"±{CV_FAN['angle_spread']:g}°, ±{CV_FAN['speed_spread']:.0%} speed"
     rows = {
         "constant velocity (1 guess)": ("constant_velocity", 1),

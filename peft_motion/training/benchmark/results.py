@@ -193,13 +193,15 @@ def _markdown_table(
     return "\n".join(lines)
 
 
-def _paired_table(comparisons: dict, metric: str, methods, n_targets, unit: str, against: str | None) -> str:
+def _paired_table(
+    comparisons: dict, metric: str, methods, n_targets, unit: str, against: str | None, windows: str = "test"
+) -> str:
     references = [(GENERALIZATION, "no adaptation"), *([(against, against)] if against else [])]
     header = ["method", *[f"N={n} − {label}" for n in n_targets for _, label in references]]
     lines = [
         (
             f"{_metric_title(metric)}, paired differences ({unit}): the method's error minus the reference's on the "
-            "same test windows, seeds and sampling draws; mean over splits of the mean over windows (each window "
+            f"same {windows} windows, seeds and sampling draws; mean over splits of the mean over windows (each window "
             "averaged over seeds and rounds), with its 95 % bootstrap interval (BCa, 9,999 resamples of the windows "
             "within each split). * the interval excludes 0; negative: the method is better."
         ),
@@ -218,8 +220,11 @@ def _paired_table(comparisons: dict, metric: str, methods, n_targets, unit: str,
     return "\n".join(lines)
 
 
-def _noise_lines(records, metric: str, comparisons: dict, unit: str, val_rounds: int) -> list[str]:
-    """What a reader needs to judge the differences: sampling noise of test and validation, the resolution."""
+def _noise_lines(
+    records, metric: str, comparisons: dict, unit: str, val_rounds: int, windows: str = "test"
+) -> list[str]:
+    """What a reader needs to judge the differences: sampling noise of the tabulated windows (``windows``: test) and
+    of the validation, the resolution."""
     from peft_motion.training.benchmark.statistics import sampling_noise, validation_noise
 
     generalization = _runs(records, GENERALIZATION, 0)
@@ -233,7 +238,8 @@ def _noise_lines(records, metric: str, comparisons: dict, unit: str, val_rounds:
     test_noise = sampling_noise([r for r in records if r["method"] not in _REFERENCE_RUNS] + generalization, metric)
     if test_noise is not None:
         lines.append(
-            f"- Test sampling noise: ± {test_noise:.2f} (std of one run's test value from goal sampling alone)."
+            f"- {windows.capitalize()} sampling noise: ± {test_noise:.2f} (std of one run's {windows} value from "
+            "goal sampling alone)."
         )
     val_noise = validation_noise(generalization, metric, val_rounds)
     if val_noise is not None:
@@ -282,8 +288,12 @@ def write_tables(
     references: dict[str, dict[str, float]] | None = None,
     paired_against: str | None = None,
     val_rounds: int = 1,
+    stem: str = "table",
+    caption: str = "",
+    windows: str = "test",
 ) -> tuple[Path, Path, str]:
-    """Write ``table.md`` and ``table.csv`` under ``out_dir``; returns both paths and the markdown text.
+    """Write ``<stem>.md`` and ``<stem>.csv`` (``table``) under ``out_dir``; returns both paths and the markdown
+    text, which starts with ``caption`` when one is given; ``windows`` names what the records were evaluated on.
 
     ``references`` maps a row label to fixed metric values (no seeds), such as constant velocity on the test set.
     Each metric gets the mean ± std table and, for every adapted cell, its paired difference against the
@@ -299,7 +309,7 @@ def write_tables(
     adapted = [r for r in records if r["method"] not in _REFERENCE_RUNS]
     methods = methods or list(dict.fromkeys(r["method"] for r in adapted))
     n_targets = sorted({int(r["n_target"]) for r in adapted})
-    sections, rows = [], []
+    sections, rows = [caption] if caption else [], []
     units = unit if isinstance(unit, dict) else dict.fromkeys(metrics, unit)
     for metric in metrics:
         unit = units[metric]
@@ -308,10 +318,10 @@ def write_tables(
         sections.append(
             _markdown_table(summary, metric, methods, n_targets, unit, references, _counts(records))
             + "\n\n"
-            + "\n".join(_noise_lines(records, metric, comparisons, unit, val_rounds))
+            + "\n".join(_noise_lines(records, metric, comparisons, unit, val_rounds, windows))
         )
         if comparisons:
-            sections.append(_paired_table(comparisons, metric, methods, n_targets, unit, paired_against))
+            sections.append(_paired_table(comparisons, metric, methods, n_targets, unit, paired_against, windows))
         rows += [
             [label, 0, 0, metric, values[metric], 0.0, 1, 0, 0, *[""] * 7]
             for label, values in references.items()
@@ -355,7 +365,7 @@ def write_tables(
     )
     writer.writerows(rows)
     out_dir = Path(out_dir)
-    md_path, csv_path = out_dir / "table.md", out_dir / "table.csv"
+    md_path, csv_path = out_dir / f"{stem}.md", out_dir / f"{stem}.csv"
     _atomic_write_text(md_path, markdown)
     _atomic_write_text(csv_path, buffer.getvalue())
     return md_path, csv_path, markdown
