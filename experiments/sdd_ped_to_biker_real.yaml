@@ -13,9 +13,13 @@
 # trained, so that every target test and validation goal lies inside the input (73 / 73 and 40 / 40; at the first
 # base's 128 px 17 of 73 lie outside).
 # Protocol: the authors' scripts/sdd/ped_to_biker (reference-implementation.md §4.4): 100 epochs, early
-# stop 30, x0.1 after epoch 20, Adam, batch 10, FT 5e-5, ET 5e-4, PA 5e-5, MoSA r = 1 at 3e-3 with
-# --smooth_val (selection on the mean of the last 9 validations, from epoch 9 on); 5 seeds, 3 test rounds.
-# Rank study at N = 30: MoSA r = 3 and r = 10 at the same 3e-3.
+# stop 30, x0.1 after epoch 20, Adam, batch 10, FT 5e-5, ET 5e-4, PA 5e-5, MoSA r = 1 at 3e-3; 5 seeds on each of
+# 3 target splits (data.split_seeds), 5 test rounds. Rank study at N = 30: MoSA r = 3 and r = 10 at the same 3e-3.
+# One setting is not the authors', chosen on validation by the ablation of issue 24 (experiments/README.md, "Why
+# the paper's gain does not appear here"): MoSA selects its epoch on the raw validation, as every other method,
+# not on the mean of the last 9 (their --smooth_val). On the kept models' validation re-read (`--revalidate`) the
+# raw selection was better in every pairing: MoSA -1.40 / -1.66 px at N = 10 / 30 (not resolved), on one location
+# -2.79 / -4.32 px (resolved), and full FT -1.07 / -2.39 px against its own smoothed selection.
 # Deviations from the paper (see experiments/README.md): deathCircle_0 is not shipped, so the target is the
 # cyclists of 16 videos instead of one; 73 test windows instead of 500; a 192-px crop instead of the whole
 # scene; bf16 autocast (accuracy within 1 % of fp32 on the base, model_zoo/ynet_sdd_trajnet/README.md).
@@ -42,6 +46,7 @@ data:
   target_test: 73
   n_target_rule: first
   split_seed: 1
+  split_seeds: [1, 2, 3]
 model:
   type: ynet
   preset: sdd_shortterm
@@ -63,12 +68,12 @@ adapt:
     full: {learning_rate: 5.0e-5}
     encoder: {learning_rate: 5.0e-4}
     parallel: {learning_rate: 5.0e-5}
-    mosa: {learning_rate: 3.0e-3, r: 1, selection_window: 9}
-    mosa_r3: {method: mosa, learning_rate: 3.0e-3, r: 3, selection_window: 9, n_target: [30]}
-    mosa_r10: {method: mosa, learning_rate: 3.0e-3, r: 10, selection_window: 9, n_target: [30]}
+    mosa: {learning_rate: 3.0e-3, r: 1}
+    mosa_r3: {method: mosa, learning_rate: 3.0e-3, r: 3, n_target: [30]}
+    mosa_r10: {method: mosa, learning_rate: 3.0e-3, r: 10, n_target: [30]}
 evaluation:
   num_samples: 20
-  num_rounds: 3
+  num_rounds: 5
   val_rounds: 1
   # Model selection and early stopping on validation top-20 FDE, not ADE (the authors'): the FDE needs the
   # sampled goals only, and the trajectory decoder is ~90 % of a forecast (bench/bench_protocol.py); with ADE

@@ -214,6 +214,7 @@ REAL_CYCLISTS = [
      "settings = yaml.safe_load((repo / \"experiments\" / \"sdd_ped_to_biker_real.yaml\").read_text())\n"
      "settings.update(output_dir=str(work / \"run\"), show_progress=False, workers=1, torch_threads=2)\n"
      "settings[\"data\"][\"root\"] = str(sdd_root)\n"
+     "settings[\"data\"].pop(\"split_seeds\", None)  # one target split (the shipped benchmark repeats three)\n"
      "settings[\"data\"][\"source\"][\"scenes\"] = [\"quad_3\"]  # the base's own-domain row on one unseen video\n"
      "settings[\"pretrain\"][\"checkpoint\"] = str(repo / \"model_zoo\" / \"ynet_sdd_trajnet_192\")\n"
      "settings[\"adapt\"].update(epochs=3, n_target=[10], seeds=[1])\n"

@@ -50,7 +50,10 @@ def test_sdd_ped_to_biker_configs_use_the_authors_scripts_settings(name):
         "mosa": 3e-3,
     }
     mosa = config.method("mosa")
-    assert mosa.options["r"] == 1 and mosa.selection_window == 9  # mosa_1 with --smooth_val
+    assert mosa.options["r"] == 1
+    # mosa_1 with --smooth_val; the real-data config selects on the raw validation (chosen on validation, issue 24)
+    window = mosa.selection_window or config.adapt.selection_window
+    assert window == (1 if name == "sdd_ped_to_biker_real.yaml" else 9)
     assert (config.adapt.epochs, config.adapt.early_stop, config.adapt.lr_milestones) == (100, 30, (20,))
     assert config.data.source.get("labels") == ["Pedestrian"] and "exclude_scenes" not in config.data.source
     assert config.adapt.lr_schedule == "step" and config.adapt.lr_milestones == (20,)

@@ -25,6 +25,7 @@ def scaled_down(tmp_path, monkeypatch):
     config = yaml.safe_load(CONFIG.read_text())
     config.update(output_dir=str(tmp_path / "out"), show_progress=False, workers=1, torch_threads=2)
     config["data"]["root"] = str(SDD)
+    config["data"].pop("split_seeds", None)  # one target split (the shipped benchmark repeats three)
     config["data"]["source"]["scenes"] = ["quad_3"]  # the own-domain row on one video's pedestrians
     config["pretrain"]["checkpoint"] = str(REPO / config["pretrain"]["checkpoint"])  # the zoo's 192-px base
     config["adapt"].update(epochs=2, n_target=[10], seeds=[1])
