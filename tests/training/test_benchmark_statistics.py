@@ -192,3 +192,13 @@ def test_revalidation_rereads_each_kept_model_on_validation_with_fresh_draws(tin
     capsys.readouterr()
     assert main([*argv, "--revalidate", "--shard", "1/2"]) == 2
     assert "--revalidate reads the logged runs" in capsys.readouterr().err
+
+
+def test_revalidation_refuses_several_processes(tiny_experiment, monkeypatch, capsys):
+    from types import SimpleNamespace
+
+    from peft_motion.training.benchmark import protocol
+
+    monkeypatch.setattr(protocol, "PartialState", lambda: SimpleNamespace(num_processes=2))
+    assert main(["benchmark", str(tiny_experiment), "--revalidate"]) == 2
+    assert "--revalidate runs in one process" in capsys.readouterr().err

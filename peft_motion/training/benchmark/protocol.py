@@ -291,6 +291,8 @@ def run_benchmark(
         raise ConfigError(f"--shard: expected K/N with 1 <= K <= N, got {shard}")
     if revalidate and (shard or not resume):
         raise ConfigError("--revalidate reads the logged runs: run it without --shard / --no-resume")
+    if revalidate and PartialState().num_processes > 1:
+        raise ConfigError("--revalidate runs in one process: launch it without torchrun / accelerate launch")
     tabulate_only = tabulate_only or revalidate
     state = PartialState()
     splits = SplitData(config, data)
