@@ -6,7 +6,9 @@
 #
 # The order puts the references first (the shipped settings of full FT, MoSA and encoder tuning, and MoSA without and
 # FT with the smoothed selection: the first learning curves put the validation optimum before epoch 9), then one factor
-# each for full FT and MoSA, then the rest of the learning-rate / rank / selection grid.
+# each for full FT and MoSA, then the rest of the learning-rate / rank / selection grid. After each factor, its kept
+# models are re-read on validation with fresh draws (--revalidate: validation_table.md in its folder), where a setting
+# is chosen; its table.md is the test windows' reading.
 set -euo pipefail
 PEFT_MOTION=${PEFT_MOTION:-peft-motion}
 CONFIG=experiments/sdd_ped_to_biker_real_ablation.yaml
@@ -17,6 +19,7 @@ factor() {
     shift
     echo "== ${name} ($*) start $(date -Is)"
     /usr/bin/time -f "== ${name} wall %e s" $PEFT_MOTION benchmark "$CONFIG" --output-dir "$OUT/$name" "$@"
+    $PEFT_MOTION benchmark "$CONFIG" --output-dir "$OUT/$name" "$@" --revalidate > /dev/null
 }
 
 factor base --methods full mosa encoder mosa_raw full_smoothed
