@@ -53,3 +53,27 @@ def test_every_command_of_an_experiment_script_parses_and_its_config_loads(scrip
             assert any(Path(checkpoint).is_relative_to(folder) for folder in written), f"{script.name}: {checkpoint}"
         config = load_experiment_config(args.config, overrides=overrides)
         written.append(Path(args.output_dir) if args.output_dir is not None else config.output_dir)
+
+
+def test_where_adaptation_helps_splits_the_paired_difference_by_the_training_windows_videos(tiny_experiment, capsys):
+    """The tiny world has one video: every test window is of a seen video, so the seen videos' difference is the
+    table's difference against no adaptation, and the unseen videos have no window."""
+    import importlib.util
+
+    from peft_motion.cli import main
+    from peft_motion.training.benchmark.results import GENERALIZATION, ResultsLog
+    from peft_motion.training.benchmark.statistics import paired_difference
+
+    spec = importlib.util.spec_from_file_location("where", REPO / "experiments" / "where_adaptation_helps.py")
+    where = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(where)
+    assert main(["benchmark", str(tiny_experiment), "--methods", "mosa", "--set", "evaluation.num_rounds=2"]) == 0
+    config = load_experiment_config(tiny_experiment)
+    records = list(ResultsLog(config.output_dir / "results.jsonl").load().values())
+    runs = [r for r in records if r["method"] == "mosa"]
+    whole = paired_difference(runs, [r for r in records if r["method"] == GENERALIZATION], "min_fde_5")
+    capsys.readouterr()
+    where.main([str(tiny_experiment), "--output-dir", str(config.output_dir)])
+    printed = capsys.readouterr().out
+    assert f"mosa N=4: seen videos (8 windows): {whole}; unseen videos (0 windows): too few windows" in printed
+    assert "per video (window x seed pairs): plaza_0 " in printed
