@@ -49,9 +49,10 @@ def breakdown(config, records: list[dict], methods: list[str] | None, metric: st
                 inside = {w for w in test_ids if videos[w] in trained}
                 seen.append(_restricted(run, inside))
                 unseen.append(_restricted(run, set(test_ids) - inside))
-                reference = next(
-                    g for g in generalization if (g.get("split"), g["seed"]) == (run.get("split"), run["seed"])
-                )
+                key = (run.get("split"), run["seed"])
+                reference = next((g for g in generalization if (g.get("split"), g["seed"]) == key), None)
+                if reference is None:
+                    raise SystemExit(f"{config.output_dir}: no generalization row for split {key[0]}, seed {key[1]}")
                 a, b = window_means(run["per_window"], metric), window_means(reference["per_window"], metric)
                 for window in a.keys() & b.keys():
                     per_video[videos[window]].append(a[window] - b[window])
