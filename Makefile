@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q --nbmake --nbmake-timeout=900 tests tutorials
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check peft_motion tests bench
+	$(VENV)/bin/ruff check peft_motion tests bench experiments model_zoo
 
 bench: $(STAMP)
 	$(PY) bench/bench_ynet.py
