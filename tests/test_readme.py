@@ -77,12 +77,16 @@ DOCUMENTED_PATH = re.compile(
 
 def test_every_repository_path_the_docs_and_configs_name_exists():
     """A file renamed or never written leaves no dangling pointer in a README, a config, a script or a notebook."""
-    documents = [
-        path
-        for pattern in ("*.md", "*.yaml", "*.sh", "*.ipynb", "Makefile", "pyproject.toml")
-        for path in REPO.rglob(pattern)
-        if not {".venv", "runs", ".git", "build"} & set(path.relative_to(REPO).parts)
-    ]
+    import os
+
+    documents = []
+    for folder, subfolders, files in os.walk(REPO):
+        subfolders[:] = [name for name in subfolders if name not in {".venv", "runs", ".git", "build"}]
+        documents += [
+            Path(folder) / name
+            for name in files
+            if name.endswith((".md", ".yaml", ".sh", ".ipynb")) or name in ("Makefile", "pyproject.toml")
+        ]
     assert any(path.name == "sdd_trajnet.yaml" for path in documents)
     dangling = sorted(
         f"{path.relative_to(REPO)}: {named}"

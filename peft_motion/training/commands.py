@@ -451,13 +451,16 @@ def _benchmark(args) -> int:
         print(f"Results: {config.output_dir / f'results.shard-{k}-of-{n}.jsonl'}")
         print(f"Tables: when every shard is done, `peft-motion benchmark {args.config} --tabulate-only`")
         return 0
-    _print_benchmark(result)
+    _print_benchmark(result, revalidated=args.revalidate)
     return 0
 
 
-def _print_benchmark(result) -> None:
+def _print_benchmark(result, revalidated: bool = False) -> None:
     print(result.markdown)
-    print(f"Runs: {result.ran} ran, {result.skipped} already done")
+    if revalidated:
+        print(f"Validation re-reads: {result.ran} evaluated, {result.skipped} reused from the log")
+    else:
+        print(f"Runs: {result.ran} ran, {result.skipped} already done")
     print(f"Results: {result.results}\nTables: {result.table_md}, {result.table_csv}\nPretrained: {result.pretrained}")
     if result.plots:
         print("Plots: " + ", ".join(str(p) for p in result.plots))

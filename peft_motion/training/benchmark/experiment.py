@@ -480,6 +480,6 @@ def generalization_error(
         metrics.update(data.closed_loop_metrics(model))
     result = {"metrics": metrics, "per_window": per_window, "total": sum(p.numel() for p in model.parameters())}
     if split == "target_test" and data.target_val is not None and len(data.target_val):
-        goals_only = config.evaluation.val_metric == "fde"
+        goals_only = config.evaluation.goals_only
         result["validation"] = evaluate_windows(trainer, data.target_val, rounds, "val", goals_only=goals_only)[1]
     return result

@@ -291,10 +291,10 @@ def run_benchmark(
         raise ConfigError(f"--shard: expected K/N with 1 <= K <= N, got {shard}")
     if revalidate and (shard or not resume):
         raise ConfigError("--revalidate reads the logged runs: run it without --shard / --no-resume")
-    if revalidate and PartialState().num_processes > 1:
+    state = PartialState()
+    if revalidate and state.num_processes > 1:
         raise ConfigError("--revalidate runs in one process: launch it without torchrun / accelerate launch")
     tabulate_only = tabulate_only or revalidate
-    state = PartialState()
     splits = SplitData(config, data)
     data = splits(split_seeds(config)[0])
     logs = results_logs(config.output_dir)
@@ -341,21 +341,9 @@ def run_benchmark(
     records = list(_load_all(results_logs(config.output_dir), digests).values())
     paths, plots = (None, None, ""), []
     if revalidate:
-        return _revalidate(config, records, splits, pretrained, len(done))
+        return _revalidate(config, records, splits, pretrained)
     if state.is_main_process and not shard:
-        metrics = _table_metrics(records, config.evaluation.num_samples)
-        paths = write_tables(
-            records,
-            config.output_dir,
-            metrics=metrics,
-            methods=[m.name for m in config.adapt.methods],
-            unit=_metric_unit(config, metrics),
-            references=constant_velocity_rows(
-                [splits(split) for split in split_seeds(config)], config.evaluation.num_samples
-            ),
-            paired_against=config.evaluation.paired_against or _full_fine_tuning(config),
-            val_rounds=config.evaluation.val_rounds,
-        )
+        paths = _write_tables(config, records, splits, _table_metrics(records, config.evaluation.num_samples))
         plots = write_plots(config, data, records)
     state.wait_for_everyone()
     table_md, table_csv, markdown = paths
@@ -371,33 +359,42 @@ def run_benchmark(
     )
 
 
-def _revalidate(config: ExperimentConfig, records: list[dict], splits: SplitData, pretrained: Path, logged: int):
-    """``run_benchmark(..., revalidate=True)``: the validation re-read of the logged runs, tabulated."""
+def _write_tables(
+    config: ExperimentConfig, records: list[dict], splits: SplitData, metrics, split="target_test", **options
+):
+    """The benchmark's tables of ``records`` (evaluated on ``split``, with constant velocity on the same windows) in
+    its output folder: :func:`write_tables` with the config's methods, units and references."""
+    k = config.evaluation.num_samples
+    return write_tables(
+        records,
+        config.output_dir,
+        metrics=metrics,
+        methods=[m.name for m in config.adapt.methods],
+        unit=_metric_unit(config, metrics),
+        references=constant_velocity_rows([splits(s) for s in split_seeds(config)], k, split),
+        paired_against=config.evaluation.paired_against or _full_fine_tuning(config),
+        val_rounds=config.evaluation.val_rounds,
+        **options,
+    )
+
+
+def _revalidate(config: ExperimentConfig, records: list[dict], splits: SplitData, pretrained: Path):
+    """``run_benchmark(..., revalidate=True)``: the validation re-read of the logged runs, tabulated; the result's
+    ``ran`` / ``skipped`` count the re-reads evaluated now / reused from the log."""
     from peft_motion.training.benchmark.revalidation import LOG_NAME, REVALIDATION_SEED_OFFSET, revalidate
 
-    rows = revalidate(config, records, splits, pretrained)
-    k = config.evaluation.num_samples
-    goals_only = config.evaluation.val_metric == "fde"
-    metrics = (f"min_fde_{k}",) if goals_only else _table_metrics(rows, k)
+    rows, evaluated = revalidate(config, records, splits, pretrained)
+    k, goals_only = config.evaluation.num_samples, config.evaluation.goals_only
     caption = (
         f"**Target validation windows, re-read** with fresh goal draws (each run's seed + {REVALIDATION_SEED_OFFSET}, "
         f"{config.evaluation.num_rounds} rounds{', goals only' if goals_only else ''}) for the model each run kept: "
         "compare settings here, not on the test tables."
     )
-    md, csv_path, markdown = write_tables(
-        rows,
-        config.output_dir,
-        metrics=metrics,
-        methods=[m.name for m in config.adapt.methods],
-        unit=_metric_unit(config, metrics),
-        references=constant_velocity_rows([splits(split) for split in split_seeds(config)], k, "target_val"),
-        paired_against=config.evaluation.paired_against or _full_fine_tuning(config),
-        val_rounds=config.evaluation.val_rounds,
-        stem="validation_table",
-        windows="validation",
-        caption=caption,
+    metrics = (f"min_fde_{k}",) if goals_only else _table_metrics(rows, k)
+    paths = _write_tables(
+        config, rows, splits, metrics, "target_val", stem="validation_table", windows="validation", caption=caption
     )
-    return BenchmarkResult(config.output_dir / LOG_NAME, md, csv_path, markdown, pretrained, 0, logged)
+    return BenchmarkResult(config.output_dir / LOG_NAME, *paths, pretrained, evaluated, len(rows) - evaluated)
 
 
 def _full_fine_tuning(config: ExperimentConfig) -> str | None:

@@ -40,16 +40,16 @@ def _key(record: dict) -> str:
     return run_id(record["method"], record["n_target"], record["seed"], record.get("split"))
 
 
-def revalidate(config: ExperimentConfig, records: list[dict], splits, pretrained: Path) -> list[dict]:
-    """The validation re-read of every run in ``records`` but the own-domain row: logged rows are reused, the others
-    evaluated and appended to ``<output_dir>/revalidation.jsonl``. ``splits`` maps a record's ``split`` to its
-    datasets (``protocol.SplitData``). An adapted run whose model folder is gone is left out with a warning."""
+def revalidate(config: ExperimentConfig, records: list[dict], splits, pretrained: Path) -> tuple[list[dict], int]:
+    """The validation re-read of every run in ``records`` but the own-domain row, and how many of them were
+    evaluated now: logged rows are reused, the others evaluated and appended to ``<output_dir>/revalidation.jsonl``.
+    ``splits`` maps a record's ``split`` to its datasets (``protocol.SplitData``). An adapted run whose model folder
+    is gone is left out with a warning."""
     log = ResultsLog(config.output_dir / LOG_NAME)
     wanted = [r for r in records if r["method"] != OWN_DOMAIN]
     digests = {_key(r): _digest(r) for r in wanted}
     done = log.load(digests)
-    goals_only = config.evaluation.val_metric == "fde"
-    rows = []
+    rows, evaluated = [], 0
     for record in tqdm(wanted, desc=f"revalidate {config.name}", unit="run", disable=not config.show_progress):
         key = _key(record)
         if key in done:
@@ -68,10 +68,11 @@ def revalidate(config: ExperimentConfig, records: list[dict], splits, pretrained
         seed = int(record["seed"]) + REVALIDATION_SEED_OFFSET
         trainer = evaluation_trainer(load_model(config, checkpoint), config, data.collator, run_dir, seed=seed)
         metrics, per_window = evaluate_windows(
-            trainer, data.target_val, config.evaluation.num_rounds, "val", goals_only=goals_only
+            trainer, data.target_val, config.evaluation.num_rounds, "val", goals_only=config.evaluation.goals_only
         )
         row = {name: record[name] for name in ("method", "n_target", "seed", "split", "trainable") if name in record}
         row.update(metrics=metrics, per_window=per_window, settings=digests[key])
         log.append(row)
         rows.append(row)
-    return rows
+        evaluated += 1
+    return rows, evaluated

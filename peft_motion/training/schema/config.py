@@ -206,6 +206,11 @@ class EvaluationConfig:
     paired_against: str | None = None
     val_loss: bool = False
 
+    @property
+    def goals_only(self) -> bool:
+        """Whether a validation samples the goals alone (``val_metric: fde``), decoding no trajectory."""
+        return self.val_metric == "fde"
+
 
 @dataclass
 class ExperimentConfig:
