@@ -2,11 +2,13 @@
 
 The lock is ``fcntl.flock`` on ``<folder>/.peft-motion.lock``, which also records the holder's PID, host and start
 time for the message the second run gets. The kernel drops the lock when its holder exits, however it exits, so a
-lock file left by a dead (even SIGKILLed) process is simply taken over.
+lock file left by a dead (even SIGKILLed) process is simply taken over. Benchmark shards take that file's lock
+*shared* (``LOCK_SH``): any number of shards hold it together, and a whole run (``LOCK_EX``) refuses while one does.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import functools
 import json
@@ -27,12 +29,15 @@ LOCK_FILE = ".peft-motion.lock"
 class OutputDirLock:
     """``with OutputDirLock(folder):`` holds ``folder`` for this process, or raises ``OutputDirError`` naming the
     holder's PID at once (no waiting; with ``wait``, blocks until the holder is done). ``name`` picks the lock file:
-    a benchmark shard holds its own (``shard_lock_name``), beside the whole folder's ``LOCK_FILE``."""
+    a benchmark shard holds its own (``shard_lock_name``), beside the whole folder's ``LOCK_FILE``. ``shared``
+    holds it beside other shared holders, excluding only an exclusive one; a shared holder records nothing in the
+    file (the file names the exclusive holder, for the message)."""
 
-    def __init__(self, folder: str | os.PathLike, name: str = LOCK_FILE, wait: bool = False):
+    def __init__(self, folder: str | os.PathLike, name: str = LOCK_FILE, wait: bool = False, shared: bool = False):
         self.folder = Path(folder)
         self.path = self.folder / name
         self.wait = wait
+        self.shared = shared
         self._descriptor: int | None = None
 
     def __enter__(self) -> Self:
@@ -41,25 +46,33 @@ class OutputDirLock:
             descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as error:
             raise OutputDirError(f"{self.folder}: cannot use it as the output folder: {error}") from None
+        mode = fcntl.LOCK_SH if self.shared else fcntl.LOCK_EX
         try:
-            fcntl.flock(descriptor, fcntl.LOCK_EX if self.wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(descriptor, mode if self.wait else mode | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _read_holder(descriptor)
             os.close(descriptor)
+            who = (
+                f"PID {holder['pid']} on {holder.get('host', '?')}, since {holder.get('since', '?')}"
+                if "pid" in holder
+                else f"benchmark shards hold it shared: see their {self.folder}/.peft-motion.shard-*.lock"
+            )
             raise OutputDirError(
-                f"{self.folder}: another run holds this output folder (PID {holder.get('pid', '?')} on "
-                f"{holder.get('host', '?')}, since {holder.get('since', '?')}; lock file {self.path}); wait for it "
+                f"{self.folder}: another run holds this output folder ({who}; lock file {self.path}); wait for it "
                 "to finish or choose another output_dir"
             ) from None
+        self._descriptor = descriptor
+        if self.shared:
+            return self
         holder = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%d %H:%M:%S")}
         os.ftruncate(descriptor, 0)
         os.pwrite(descriptor, (json.dumps(holder) + "\n").encode(), 0)
-        self._descriptor = descriptor
         return self
 
     def __exit__(self, *exc_info) -> None:
         if self._descriptor is not None:
-            os.ftruncate(self._descriptor, 0)
+            if not self.shared:
+                os.ftruncate(self._descriptor, 0)
             os.close(self._descriptor)  # closing releases the flock
             self._descriptor = None
 
@@ -77,17 +90,11 @@ def shard_lock_name(shard: tuple[int, int]) -> str:
     return f".peft-motion.shard-{shard[0]}-of-{shard[1]}.lock"
 
 
-def _check_free(folder: Path, names: list[str]) -> None:
-    """Raise ``OutputDirError`` (naming the holder) when another process holds one of these lock files."""
-    for name in names:
-        with OutputDirLock(folder, name):
-            pass
-
-
 def holding_output_dir(function):
     """Decorate ``function(config, ..., shard=None)`` to run holding ``config.output_dir``'s lock (by the launch's
     main process only: the other processes of a ``torchrun`` launch share its folder). A shard (``shard=(k, n)``)
-    holds its own lock and refuses while a whole run holds the folder; a whole run refuses while any shard runs."""
+    holds its own lock and the folder's shared, so it refuses while a whole run holds the folder (or while the same
+    shard runs) but not beside other shards; a whole run refuses while any shard runs."""
 
     @functools.wraps(function)
     def run(config, *args, shard: tuple[int, int] | None = None, **kwargs):
@@ -96,9 +103,10 @@ def holding_output_dir(function):
         if not PartialState().is_main_process:
             return function(config, *args, shard=shard, **kwargs)
         folder = Path(config.output_dir)
-        with OutputDirLock(folder, shard_lock_name(shard) if shard else LOCK_FILE):
-            others = [LOCK_FILE] if shard else sorted(p.name for p in folder.glob(".peft-motion.shard-*.lock"))
-            _check_free(folder, others)
+        with contextlib.ExitStack() as held:
+            if shard:
+                held.enter_context(OutputDirLock(folder, shard_lock_name(shard)))
+            held.enter_context(OutputDirLock(folder, LOCK_FILE, shared=shard is not None))
             return function(config, *args, shard=shard, **kwargs)
 
     return run
