@@ -23,12 +23,13 @@ factor() {
 }
 
 factor base --methods full mosa encoder mosa_raw full_smoothed
-factor random_draw --methods full mosa --set data.n_target_rule=random
-factor val_rounds5 --methods full mosa --set evaluation.val_rounds=5
+factor random_draw --methods full mosa mosa_raw --set data.n_target_rule=random
+# from here on MoSA is the shipped one (raw selection: mosa_raw), chosen on the re-read of the factors above
+factor val_rounds5 --methods full mosa_raw --set evaluation.val_rounds=5
 factor augment --methods full mosa mosa_raw --set adapt.augment=true
 # target homogeneity: the cyclists of one location, the 5 gates videos (119 windows: 30 validation, 59 test, 30 pool)
 factor one_location --methods full mosa mosa_raw --set "data.target={labels: [Biker], scenes: [gates]}" \
     --set data.target_val=30 --set data.target_test=59
-factor crop256 --methods full mosa --set data.crop_size=256
-factor fp32 --methods full mosa --set precision=fp32
+factor crop256 --methods full mosa_raw --set data.crop_size=256
+factor fp32 --methods full mosa_raw --set precision=fp32
 factor base
