@@ -1,5 +1,6 @@
-"""The shipped TrajNet bases (``model_zoo/ynet_sdd_trajnet``, 128-px crops, and ``ynet_sdd_trajnet_192``, continued
-on 192-px crops): they load as documented and forecast real test tracks at the crop they were trained on.
+"""The shipped TrajNet bases (``model_zoo/ynet_sdd_trajnet``, 128-px crops; ``ynet_sdd_trajnet_192``, continued on
+192-px crops; ``ynet_mod_sdd_trajnet_192``, Y-Net-Mod by the same recipe): they load as documented and forecast real
+test tracks at the crop they were trained on.
 
 The check evaluates a fixed subset of the SDD TrajNet test split (every 14th track: 203 tracks from all 17 test
 videos), one sampling round, bf16 where the CPU has it, against bounds set from the numbers measured in the model
@@ -14,22 +15,23 @@ import pytest
 import timm
 import torch
 
-from peft_motion import YNet, zoo
+from peft_motion import YNet, YNetMod, zoo
 from peft_motion.baselines import constant_velocity_errors
 
 
 REPO = Path(__file__).resolve().parents[2]
-# entry -> (its training config, top-20 ADE / FDE bounds in px on the subset, no TTST, one round)
+# entry -> (its class, its training config, top-20 ADE / FDE bounds in px on the subset, no TTST, one round)
 ENTRIES = {
-    "ynet_sdd_trajnet": ("sdd_trajnet.yaml", 11.5, 19.0),  # measured 8.82 / 13.66
-    "ynet_sdd_trajnet_192": ("sdd_trajnet_192.yaml", 11.0, 17.5),  # measured 8.57 / 12.95 (the card)
+    "ynet_sdd_trajnet": (YNet, "sdd_trajnet.yaml", 11.5, 19.0),  # measured 8.82 / 13.66
+    "ynet_sdd_trajnet_192": (YNet, "sdd_trajnet_192.yaml", 11.0, 17.5),  # measured 8.57 / 12.95 (the card)
+    "ynet_mod_sdd_trajnet_192": (YNetMod, "sdd_trajnet_192.yaml", 11.0, 17.5),  # measured 8.41 / 12.79 (the card)
 }
 
 
 @pytest.mark.parametrize("name", list(ENTRIES))
 def test_entry_loads_through_every_documented_door(name):
     entry = REPO / "model_zoo" / name
-    model = YNet.from_pretrained(entry)
+    model = ENTRIES[name][0].from_pretrained(entry)
     assert (entry / "model.safetensors").stat().st_size < 8 * 2**20
     torch.testing.assert_close(zoo.load(name).state_dict(), model.state_dict())
     timm_model = timm.create_model(name, pretrained=True)
@@ -48,8 +50,9 @@ def test_shipped_base_forecasts_the_trajnet_test_tracks(name, tmp_path, monkeypa
     from peft_motion.training.schema.config import load_experiment_config
 
     monkeypatch.setenv("PEFT_MOTION_CACHE", str(tmp_path / "cache"))
-    config_name, ade_bound, fde_bound = ENTRIES[name]
+    model_class, config_name, ade_bound, fde_bound = ENTRIES[name]
     config = load_experiment_config(REPO / "experiments" / config_name)
+    config.model.type = "ynet_mod" if model_class is YNetMod else "ynet"
     config.output_dir, config.show_progress, config.precision = tmp_path, False, "auto"
     config.data.root = str(root / "sdd_trajnet")
     with warnings.catch_warnings():
@@ -58,7 +61,7 @@ def test_shipped_base_forecasts_the_trajnet_test_tracks(name, tmp_path, monkeypa
     subset = data.dataset(data.source_test.indices[::14])
     assert len(subset.indices) == 203
     trainer = evaluation_trainer(
-        YNet.from_pretrained(REPO / "model_zoo" / name), config, data.collator, tmp_path / "eval"
+        model_class.from_pretrained(REPO / "model_zoo" / name), config, data.collator, tmp_path / "eval"
     )
     metrics = evaluate(trainer, subset, num_rounds=1)
     cv = constant_velocity_errors(data.windows, subset.indices)

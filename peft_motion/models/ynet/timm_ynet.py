@@ -13,9 +13,10 @@ meaning (both are checked, then dropped); other keyword arguments override confi
 is no config field is a ``TypeError`` (as for any timm model). ``features_only`` is refused: the encoder's six
 feature maps are ``model.encode(scene, observed_maps)``.
 
-``ynet_sdd_trajnet`` (128-px crops) and ``ynet_sdd_trajnet_192`` (continued on 192-px crops) are the models trained
-by this package on the SDD TrajNet split (``model_zoo/<name>``); ``pretrained=True`` loads their shipped weights from
-the zoo folder, offline.
+``ynet_sdd_trajnet`` (128-px crops), ``ynet_sdd_trajnet_192`` (continued on 192-px crops) and
+``ynet_mod_sdd_trajnet_192`` (Y-Net-Mod by the same two-stage recipe) are the models trained by this package on the
+SDD TrajNet split (``model_zoo/<name>``); ``pretrained=True`` loads their shipped weights from the zoo folder,
+offline.
 """
 
 from __future__ import annotations
@@ -51,7 +52,11 @@ def _cfg(preset: str, **kwargs):
     }
 
 
-_ZOO_MODELS = {"ynet_sdd_trajnet": ("ynet", "sdd_shortterm"), "ynet_sdd_trajnet_192": ("ynet", "sdd_shortterm")}
+_ZOO_MODELS = {
+    "ynet_sdd_trajnet": ("ynet", "sdd_shortterm"),
+    "ynet_sdd_trajnet_192": ("ynet", "sdd_shortterm"),
+    "ynet_mod_sdd_trajnet_192": ("ynet_mod", "sdd_shortterm"),
+}
 """timm names of the trained zoo entries -> (architecture, preset the entry's config starts from)."""
 
 default_cfgs = generate_default_cfgs(
@@ -180,3 +185,9 @@ def ynet_sdd_trajnet(pretrained=False, **kwargs) -> YNet:
 def ynet_sdd_trajnet_192(pretrained=False, **kwargs) -> YNet:
     """``ynet_sdd_trajnet`` continued on 192-px crops (the real cyclist benchmark's input; see the zoo card)."""
     return _create("ynet", "sdd_shortterm", pretrained, variant="ynet_sdd_trajnet_192", **kwargs)
+
+
+@register_model
+def ynet_mod_sdd_trajnet_192(pretrained=False, **kwargs) -> YNetMod:
+    """Y-Net-Mod trained by peft_motion on the SDD TrajNet pedestrians, 128-px then 192-px crops (see the zoo card)."""
+    return _create("ynet_mod", "sdd_shortterm", pretrained, variant="ynet_mod_sdd_trajnet_192", **kwargs)
