@@ -3,6 +3,7 @@
 # pedestrians at 128-px crops (experiments/sdd_trajnet.yaml, 2.5 epochs), then continued at 192-px crops
 # (experiments/sdd_trajnet_192.yaml, 0.3 epochs), with model.type ynet_mod. Each stage is resumable: run the script
 # again after an interruption and it carries on where it stopped (a finished stage is reused as it is).
+# The model it trained ships as model_zoo/ynet_mod_sdd_trajnet_192 (its card has the numbers and wall times).
 #
 #   bash experiments/ynet_mod_trajnet.sh      # PEFT_MOTION overrides the command, OUT the output root
 set -euo pipefail

@@ -1,5 +1,6 @@
 """The README's Python runs as written, in a fresh process (no peft_motion imported beforehand)."""
 
+import os
 import re
 import subprocess
 import sys
@@ -77,8 +78,6 @@ DOCUMENTED_PATH = re.compile(
 
 def test_every_repository_path_the_docs_and_configs_name_exists():
     """A file renamed or never written leaves no dangling pointer in a README, a config, a script or a notebook."""
-    import os
-
     documents = []
     for folder, subfolders, files in os.walk(REPO):
         subfolders[:] = [name for name in subfolders if name not in {".venv", "runs", ".git", "build"}]

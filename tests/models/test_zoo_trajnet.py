@@ -52,7 +52,7 @@ def test_shipped_base_forecasts_the_trajnet_test_tracks(name, tmp_path, monkeypa
     monkeypatch.setenv("PEFT_MOTION_CACHE", str(tmp_path / "cache"))
     model_class, config_name, ade_bound, fde_bound = ENTRIES[name]
     config = load_experiment_config(REPO / "experiments" / config_name)
-    config.model.type = "ynet_mod" if model_class is YNetMod else "ynet"
+    config.model.type = model_class.config_class.model_type
     config.output_dir, config.show_progress, config.precision = tmp_path, False, "auto"
     config.data.root = str(root / "sdd_trajnet")
     with warnings.catch_warnings():
