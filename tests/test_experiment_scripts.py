@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from peft_motion.cli import build_parser
@@ -77,3 +78,57 @@ def test_where_adaptation_helps_splits_the_paired_difference_by_the_training_win
     printed = capsys.readouterr().out
     assert f"mosa N=4: seen videos (8 windows): {whole}; unseen videos (0 windows): too few windows" in printed
     assert "per video (window x seed pairs): plaza_0 " in printed
+
+
+def _load_script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _write_log(path: Path, rows: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(json.dumps(row) + "\n" for row in rows))
+
+
+def _row(method: str, n: int, split: int, seed: int, errors) -> dict:
+    errors = [[float(e)] * 2 for e in errors]  # two rounds, equal
+    mean = float(sum(e[0] for e in errors) / len(errors))
+    return {
+        "method": method,
+        "n_target": n,
+        "split": split,
+        "seed": seed,
+        "metrics": {"min_fde_20": mean},
+        "per_window": {"ids": list(range(len(errors))), "min_fde_20": errors},
+    }
+
+
+def test_compare_factor_pairs_each_run_with_the_same_run_of_the_reference_folder(tmp_path, capsys):
+    """A factor that adds 3 px to every window of full FT's runs reads +3.00 with a zero-width interval, over the
+    (split, seed) pairs both folders have; a method or run only one folder has is not paired."""
+    compare = _load_script("compare_factor")
+    rng = np.random.default_rng(0)
+    base_errors = {(split, seed): rng.uniform(20, 60, size=12) for split in (1, 2) for seed in (1, 2)}
+    reference = [_row("full", 10, split, seed, e) for (split, seed), e in base_errors.items()]
+    reference.append(_row("mosa", 10, 1, 1, base_errors[(1, 1)]))
+    factor = [_row("full", 10, split, seed, e + 3.0) for (split, seed), e in base_errors.items() if seed == 1]
+    factor.append(_row("encoder", 10, 1, 1, base_errors[(1, 1)]))
+    _write_log(tmp_path / "reference" / "results.jsonl", reference)
+    _write_log(tmp_path / "factor" / "results.jsonl", factor)
+    compare.main([str(tmp_path / "factor"), str(tmp_path / "reference")])
+    lines = capsys.readouterr().out.splitlines()
+    table = [line for line in lines if line.startswith("| ") and not line.startswith("| method")]
+    assert len(table) == 1, lines
+    without = np.mean([base_errors[(split, 1)].mean() for split in (1, 2)])
+    assert table[0] == f"| full | 10 | 2 | {without:.2f} | {without + 3:.2f} | +3.00 [+3.00, +3.00]* | — |"
+
+
+def test_compare_factor_refuses_a_folder_without_a_log(tmp_path):
+    compare = _load_script("compare_factor")
+    (tmp_path / "factor").mkdir()
+    with pytest.raises(SystemExit, match="factor: no results.jsonl"):
+        compare.main([str(tmp_path / "factor"), str(tmp_path)])
