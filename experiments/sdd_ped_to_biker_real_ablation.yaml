@@ -53,14 +53,15 @@ adapt:
     full: {learning_rate: 5.0e-5}
     mosa: {learning_rate: 3.0e-3, r: 1, selection_window: 9}
     encoder: {learning_rate: 5.0e-4}
-    # ... and the grid of learning rates, ranks and selections (chosen on validation only).
+    # ... and the grid of learning rates, ranks and selections (chosen on validation only). The grid's MoSA entries
+    # select on the raw validation, as mosa_raw (the MoSA the shipped config now runs, chosen on the re-read).
     full_lr1e-5: {method: full, learning_rate: 1.0e-5}
     full_lr2e-4: {method: full, learning_rate: 2.0e-4}
     full_smoothed: {method: full, learning_rate: 5.0e-5, selection_window: 9}
-    mosa_lr1e-3: {method: mosa, learning_rate: 1.0e-3, r: 1, selection_window: 9}
-    mosa_lr1e-2: {method: mosa, learning_rate: 1.0e-2, r: 1, selection_window: 9}
-    mosa_r3: {method: mosa, learning_rate: 3.0e-3, r: 3, selection_window: 9}
-    mosa_r8: {method: mosa, learning_rate: 3.0e-3, r: 8, selection_window: 9}
+    mosa_lr1e-3: {method: mosa, learning_rate: 1.0e-3, r: 1}
+    mosa_lr1e-2: {method: mosa, learning_rate: 1.0e-2, r: 1}
+    mosa_r3: {method: mosa, learning_rate: 3.0e-3, r: 3}
+    mosa_r8: {method: mosa, learning_rate: 3.0e-3, r: 8}
     mosa_raw: {method: mosa, learning_rate: 3.0e-3, r: 1}
 evaluation:
   num_samples: 20
