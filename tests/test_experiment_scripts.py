@@ -56,18 +56,23 @@ def test_every_command_of_an_experiment_script_parses_and_its_config_loads(scrip
         written.append(Path(args.output_dir) if args.output_dir is not None else config.output_dir)
 
 
+def _load_script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_where_adaptation_helps_splits_the_paired_difference_by_the_training_windows_videos(tiny_experiment, capsys):
     """The tiny world has one video: every test window is of a seen video, so the seen videos' difference is the
     table's difference against no adaptation, and the unseen videos have no window."""
-    import importlib.util
-
     from peft_motion.cli import main
     from peft_motion.training.benchmark.results import GENERALIZATION, ResultsLog
     from peft_motion.training.benchmark.statistics import paired_difference
 
-    spec = importlib.util.spec_from_file_location("where", REPO / "experiments" / "where_adaptation_helps.py")
-    where = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(where)
+    where = _load_script("where_adaptation_helps")
     assert main(["benchmark", str(tiny_experiment), "--methods", "mosa", "--set", "evaluation.num_rounds=2"]) == 0
     config = load_experiment_config(tiny_experiment)
     records = list(ResultsLog(config.output_dir / "results.jsonl").load().values())
@@ -78,15 +83,6 @@ def test_where_adaptation_helps_splits_the_paired_difference_by_the_training_win
     printed = capsys.readouterr().out
     assert f"mosa N=4: seen videos (8 windows): {whole}; unseen videos (0 windows): too few windows" in printed
     assert "per video (window x seed pairs): plaza_0 " in printed
-
-
-def _load_script(name: str):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _write_log(path: Path, rows: list[dict]) -> None:
@@ -107,9 +103,11 @@ def _row(method: str, n: int, split: int, seed: int, errors) -> dict:
     }
 
 
-def test_compare_factor_pairs_each_run_with_the_same_run_of_the_reference_folder(tmp_path, capsys):
+@pytest.mark.parametrize("factor_log", ["results.jsonl", "results.shard-1-of-2.jsonl"])
+def test_compare_factor_pairs_each_run_with_the_same_run_of_the_reference_folder(tmp_path, capsys, factor_log):
     """A factor that adds 3 px to every window of full FT's runs reads +3.00 with a zero-width interval, over the
-    (split, seed) pairs both folders have; a method or run only one folder has is not paired."""
+    (split, seed) pairs both folders have; a method or run only one folder has is not paired. A sharded factor's
+    folder reads the same."""
     compare = _load_script("compare_factor")
     rng = np.random.default_rng(0)
     base_errors = {(split, seed): rng.uniform(20, 60, size=12) for split in (1, 2) for seed in (1, 2)}
@@ -118,7 +116,7 @@ def test_compare_factor_pairs_each_run_with_the_same_run_of_the_reference_folder
     factor = [_row("full", 10, split, seed, e + 3.0) for (split, seed), e in base_errors.items() if seed == 1]
     factor.append(_row("encoder", 10, 1, 1, base_errors[(1, 1)]))
     _write_log(tmp_path / "reference" / "results.jsonl", reference)
-    _write_log(tmp_path / "factor" / "results.jsonl", factor)
+    _write_log(tmp_path / "factor" / factor_log, factor)
     compare.main([str(tmp_path / "factor"), str(tmp_path / "reference")])
     lines = capsys.readouterr().out.splitlines()
     table = [line for line in lines if line.startswith("| ") and not line.startswith("| method")]
