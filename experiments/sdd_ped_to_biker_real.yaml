@@ -10,8 +10,8 @@
 # nexus_10 have none: left out with a warning): 143 windows of 8 + 12 steps. 40 validation, 73 test, and the
 # N_target = 10 / 20 / 30 training windows are the first N ids of the remaining 30 (the authors' rule).
 # Geometry: the base's resize 0.25, masks and 192-px crop (768 original px), centred 6 steps ahead as the base was
-# trained, so that every target test and validation goal lies inside the input (73 / 73 and 40 / 40; at the first
-# base's 128 px 17 of 73 lie outside).
+# trained: every target validation goal lies inside the input, and all but 0 / 2 / 1 of the 73 test goals on the
+# target splits 1 / 2 / 3 (at the first base's 128 px, 17 of split 1's 73 lie outside).
 # Protocol: the authors' scripts/sdd/ped_to_biker (reference-implementation.md §4.4): 100 epochs, early
 # stop 30, x0.1 after epoch 20, Adam, batch 10, FT 5e-5, ET 5e-4, PA 5e-5, MoSA r = 1 at 3e-3; 5 seeds on each of
 # 3 target splits (data.split_seeds), 5 test rounds. Rank study at N = 30: MoSA r = 3 and r = 10 at the same 3e-3.
@@ -76,7 +76,7 @@ evaluation:
   num_rounds: 5
   val_rounds: 1
   # Model selection and early stopping on validation top-20 FDE, not ADE (the authors'): the FDE needs the
-  # sampled goals only, and the trajectory decoder is ~90 % of a forecast (bench/bench_protocol.py); with ADE
-  # the 76 runs of this benchmark would not fit in 2 hours on 2 cores (with FDE: 1 h 35 min, experiments/README.md).
+  # sampled goals only, and the trajectory decoder is ~90 % of a forecast (bench/bench_protocol.py). With FDE, one
+  # seed on the 3 splits (42 adaptation runs) took 1 h 16 min on 2 cores (experiments/README.md).
   val_metric: fde
   plot_scenes: 4
