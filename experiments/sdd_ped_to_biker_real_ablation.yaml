@@ -68,7 +68,6 @@ evaluation:
   num_rounds: 5
   val_rounds: 1
   # Model selection and early stopping on validation top-20 FDE, not ADE (the authors'): the FDE needs the
-  # sampled goals only, and the trajectory decoder is ~90 % of a forecast (bench/bench_protocol.py); with ADE
-  # the 76 runs of this benchmark would not fit in 2 hours on 2 cores (with FDE: 1 h 35 min, experiments/README.md).
+  # sampled goals only, and the trajectory decoder is ~90 % of a forecast (bench/bench_protocol.py).
   val_metric: fde
   plot_scenes: 4
