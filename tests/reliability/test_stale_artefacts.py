@@ -96,3 +96,70 @@ def test_benchmark_rows_are_keyed_and_no_resume_is_fresh(tiny_experiment, capsys
     lines = log.path.read_text().splitlines()
     assert len(lines) == 4  # a fresh log: no second row per run id
     assert (log.path.parent / "results.jsonl.stale-1").is_file()
+
+
+def _from_checkpoint(tiny_experiment, name, checkpoint):
+    return _variant(
+        tiny_experiment,
+        name,
+        "pretrain:\n  epochs: 1\n  learning_rate: 1.0e-3\n  max_train_windows: 20",
+        f"pretrain:\n  checkpoint: {checkpoint}",
+    )
+
+
+def test_a_shipped_checkpoint_keys_its_runs_by_content_so_a_copy_elsewhere_resumes(tiny_experiment, capsys):
+    """A clone, worktree or cluster node that holds the same weights at another path (with other file times) finds
+    the runs already done; other weights do not."""
+    import os
+    import shutil
+
+    from safetensors.torch import load_file, save_file
+
+    out = tiny_experiment.parent / "out"
+    assert main(["pretrain", str(tiny_experiment)]) == 0
+    here = shutil.copytree(out / "pretrained" / "model", tiny_experiment.parent / "here" / "model")
+    assert main(["benchmark", str(_from_checkpoint(tiny_experiment, "here", here))]) == 0
+    assert "Runs: 4 ran, 0 already done" in capsys.readouterr().out
+    elsewhere = shutil.copytree(here, tiny_experiment.parent / "elsewhere" / "model")
+    for weights in elsewhere.glob("*.safetensors"):
+        os.utime(weights, ns=(1_000_000_000, 1_000_000_000))
+    assert main(["benchmark", str(_from_checkpoint(tiny_experiment, "elsewhere", elsewhere))]) == 0
+    assert "Runs: 0 ran, 4 already done" in capsys.readouterr().out
+    other = shutil.copytree(here, tiny_experiment.parent / "other" / "model")
+    weights = load_file(other / "model.safetensors")
+    first = min(weights)
+    save_file({**weights, first: weights[first] + 1e-3}, other / "model.safetensors")
+    with pytest.warns(UserWarning, match="4 logged run"):
+        assert main(["benchmark", str(_from_checkpoint(tiny_experiment, "other_ckpt", other))]) == 0
+    assert "Runs: 4 ran, 0 already done" in capsys.readouterr().out
+
+
+def test_rows_keyed_by_the_checkpoints_location_still_count_and_other_settings_are_counted_aloud(
+    tiny_experiment, tmp_path
+):
+    import torch
+    from safetensors.torch import save_file
+
+    from peft_motion.training.benchmark.protocol import Run, accepted_settings, run_settings
+    from peft_motion.training.benchmark.provenance import pretrained_identity
+
+    checkpoint = tmp_path / "model"
+    checkpoint.mkdir()
+    save_file({"w": torch.zeros(3)}, checkpoint / "model.safetensors")
+    (checkpoint / "config.json").write_text("{}")  # only the weights are read here
+    config = load_experiment_config(_from_checkpoint(tiny_experiment, "ckpt", checkpoint))
+    run = Run("full", 4, 1, None)
+    by_content, by_location = run_settings(config, run, checkpoint), run_settings(config, run, checkpoint, True)
+    assert by_content != by_location and accepted_settings(config, run, checkpoint) == {by_content, by_location}
+    before = pretrained_identity(config, checkpoint)
+    save_file({"w": torch.ones(3)}, checkpoint / "model.safetensors")  # same size and name, other weights
+    assert pretrained_identity(config, checkpoint) != before
+
+    log = ResultsLog(tmp_path / "results.jsonl")
+    row = {"method": "full", "n_target": 4, "seed": 1, "metrics": {"min_fde_20": 1.0}}
+    log.append({**row, "settings": by_location})
+    log.append({**row, "seed": 2, "settings": "0123456789abcdef"})
+    wanted = {"full/n4/seed1": {by_content, by_location}, "full/n4/seed2": {"fedcba9876543210"}}
+    with pytest.warns(UserWarning, match=r"1 logged run\(s\) .* other settings .*full/n4/seed2"):
+        loaded = log.load(wanted)
+    assert list(loaded) == ["full/n4/seed1"]

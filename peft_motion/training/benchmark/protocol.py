@@ -113,18 +113,24 @@ def _ensure_pretrained(config: ExperimentConfig, data, resume: bool = True) -> P
     return pretrain(config, data, resume=resume)
 
 
-def run_settings(config: ExperimentConfig, run: Run, pretrained: Path) -> str:
-    """The digest of the settings a run's result depends on (stored with its row of ``results.jsonl``)."""
+def run_settings(config: ExperimentConfig, run: Run, pretrained: Path, by_location: bool = False) -> str:
+    """The digest of the settings a run's result depends on (stored with its row of ``results.jsonl``); a shipped
+    checkpoint (``pretrain.checkpoint``) counts by its weights' content, or ``by_location`` by the older key."""
     from peft_motion.training.benchmark.provenance import adaptation_settings, generalization_settings, settings_digest
 
     split = {} if run.split is None else {"target_split": run.split}
-    if run.method == GENERALIZATION:
-        return settings_digest({**generalization_settings(config, pretrained), "seed": run.seed, **split})
-    if run.method == OWN_DOMAIN:
-        where = _REFERENCE_SPLITS[OWN_DOMAIN]
-        return settings_digest({**generalization_settings(config, pretrained), "seed": run.seed, "split": where})
-    settings = adaptation_settings(config, config.method(run.method), run.n_target, run.seed, pretrained)
+    if run.method in _REFERENCE_SPLITS:
+        where = {"split": _REFERENCE_SPLITS[OWN_DOMAIN]} if run.method == OWN_DOMAIN else split
+        return settings_digest({**generalization_settings(config, pretrained, by_location), "seed": run.seed, **where})
+    method = config.method(run.method)
+    settings = adaptation_settings(config, method, run.n_target, run.seed, pretrained, by_location)
     return settings_digest({**settings, **split})
+
+
+def accepted_settings(config: ExperimentConfig, run: Run, pretrained: Path) -> set[str]:
+    """The digests under which a logged row of ``run`` counts: :func:`run_settings`, and for a shipped checkpoint
+    also its key by location, under which the rows logged before the content key were written."""
+    return {run_settings(config, run, pretrained), run_settings(config, run, pretrained, by_location=True)}
 
 
 def _run_one(config: ExperimentConfig, data, run: Run, pretrained: Path, resume: bool = True) -> dict:
@@ -316,7 +322,7 @@ def run_benchmark(
             pretrained = _ensure_pretrained(config, data, resume).resolve()
     source_test = getattr(data, "source_test", None)
     planned = plan_runs(config, own_domain=source_test is not None and len(source_test) > 0)
-    digests = {run.id: run_settings(config, run, pretrained) for run in planned}
+    digests = {run.id: accepted_settings(config, run, pretrained) for run in planned}
     done = _load_all(logs, digests)
     mine = planned[shard[0] - 1 :: shard[1]] if shard else planned
     pending = [] if tabulate_only else [run for run in mine if run.id not in done]

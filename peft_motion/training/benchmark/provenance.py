@@ -3,12 +3,14 @@
 A pretraining folder, an adaptation run folder and a row of ``results.jsonl`` carry the digest of their settings
 (``settings.json`` in a folder, ``"settings"`` in a row). A folder whose digest differs from the current settings
 (or that has none, or when a fresh run is asked for) is moved aside to ``<name>.stale-<k>`` with a warning, never
-deleted nor reused; rows of other settings are ignored by the tables.
+deleted nor reused; rows of other settings are ignored by the tables. A shipped checkpoint counts by its weights'
+content, so artefacts move between checkouts and machines.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -58,17 +60,48 @@ def pretrain_settings(config) -> dict:
     }
 
 
-def pretrained_identity(config, pretrained: Path) -> str:
-    """The pretrained model an adaptation starts from: its settings when the experiment trains it, else its files."""
+@functools.lru_cache(maxsize=64)
+def _sha256(path: str, size: int, mtime_ns: int) -> str:
+    """The file's SHA-256; cached by path, size and mtime, so that planning many runs hashes each file once."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _weights_by_content(pretrained: Path) -> dict:
+    """A checkpoint's weight files by name, size and SHA-256: the same in any checkout, copy or machine."""
+    identities = {}
+    for weights in sorted(Path(pretrained).glob("*.safetensors")):
+        where = file_identity(weights)
+        identities[weights.name] = {
+            "size": where["size"],
+            "sha256": _sha256(where["path"], where["size"], where["mtime_ns"]),
+        }
+    return identities
+
+
+def _weights_by_location(pretrained: Path) -> dict:
+    """How the rows logged before the content identity were keyed: the files' resolved path, size and mtime, and
+    the checkpoint's path. Such a row counts only in the checkout (and with the file times) that made it."""
+    weights = sorted(Path(pretrained).glob("*.safetensors"))
+    return {str(w.name): file_identity(w) for w in weights} | {"path": str(Path(pretrained))}
+
+
+def pretrained_identity(config, pretrained: Path, by_location: bool = False) -> str:
+    """The pretrained model an adaptation starts from: its settings when the experiment trains it, else its weight
+    files' content (``by_location``: the older key by path and file time, accepted when reading a log)."""
     if not config.pretrain.checkpoint:
         return settings_digest(pretrain_settings(config))
-    weights = sorted(Path(pretrained).glob("*.safetensors"))
-    return settings_digest({str(w.name): file_identity(w) for w in weights} | {"path": str(Path(pretrained))})
+    if by_location:
+        return settings_digest(_weights_by_location(pretrained))
+    return settings_digest({"weights": _weights_by_content(pretrained)})
 
 
-def generalization_settings(config, pretrained: Path) -> dict:
+def generalization_settings(config, pretrained: Path, by_location: bool = False) -> dict:
     return {
-        "pretrained": pretrained_identity(config, pretrained),
+        "pretrained": pretrained_identity(config, pretrained, by_location),
         "data": _data_fields(config),
         # paired_against is a table setting; val_loss adds a curve and changes no error or selection
         "evaluation": _fields(config.evaluation, drop=("paired_against", "val_loss")),
@@ -76,9 +109,9 @@ def generalization_settings(config, pretrained: Path) -> dict:
     }
 
 
-def adaptation_settings(config, method, n_target: int, seed: int, pretrained: Path) -> dict:
+def adaptation_settings(config, method, n_target: int, seed: int, pretrained: Path, by_location: bool = False) -> dict:
     return {
-        **generalization_settings(config, pretrained),
+        **generalization_settings(config, pretrained, by_location),
         "adapt": _fields(config.adapt, drop=("methods", "n_target", "seeds")),
         "method": dataclasses.asdict(method),
         "n_target": n_target,

@@ -52,14 +52,16 @@ class ResultsLog:
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
 
-    def load(self, digests: dict[str, str] | None = None) -> dict[str, dict]:
+    def load(self, digests: dict[str, str | set[str]] | None = None) -> dict[str, dict]:
         """Finished runs by ``run_id`` (the last row of each). A line that is not JSON (a write torn by a crash) is
         skipped with a warning: its run counts as not done and is run again. With ``digests`` (run id -> settings
-        digest) only rows made with those settings count: rows of other settings, or of runs not planned, are
-        ignored (they stay in the file)."""
+        digest, or the set of digests that count) only rows made with those settings count: rows of runs not
+        planned are ignored, and rows of planned runs made with other settings are ignored with one warning that
+        counts them (all stay in the file)."""
         if not self.path.is_file():
             return {}
-        records = {}
+        accepted = {key: {d} if isinstance(d, str) else set(d) for key, d in (digests or {}).items()}
+        records, other_settings = {}, {}
         for number, line in enumerate(self.path.read_text().splitlines(), start=1):
             if not line.strip():
                 continue
@@ -71,8 +73,18 @@ class ResultsLog:
                 )
                 continue
             key = run_id(record["method"], record["n_target"], record["seed"], record.get("split"))
-            if digests is None or (key in digests and record.get("settings") == digests[key]):
+            if digests is None or record.get("settings") in accepted.get(key, ()):
                 records[key] = record
+            elif key in accepted:
+                other_settings[key] = record.get("settings")
+        stale = sorted(set(other_settings) - set(records))
+        if stale:
+            warnings.warn(
+                f"{self.path}: {len(stale)} logged run(s) of this benchmark were made with other settings than the "
+                f"current config and do not count (e.g. {stale[0]}: settings {other_settings[stale[0]]}, now "
+                f"{' or '.join(sorted(accepted[stale[0]]))}); they stay in the file and are run again, or are "
+                "missing from a --tabulate-only table"
+            )
         return records
 
     def append(self, record: dict) -> None:
