@@ -130,7 +130,10 @@ def run_settings(config: ExperimentConfig, run: Run, pretrained: Path, by_locati
 def accepted_settings(config: ExperimentConfig, run: Run, pretrained: Path) -> set[str]:
     """The digests under which a logged row of ``run`` counts: :func:`run_settings`, and for a shipped checkpoint
     also its key by location, under which the rows logged before the content key were written."""
-    return {run_settings(config, run, pretrained), run_settings(config, run, pretrained, by_location=True)}
+    current = run_settings(config, run, pretrained)
+    if not config.pretrain.checkpoint:  # a base the experiment trains is keyed by its settings alone
+        return {current}
+    return {current, run_settings(config, run, pretrained, by_location=True)}
 
 
 def _run_one(config: ExperimentConfig, data, run: Run, pretrained: Path, resume: bool = True) -> dict:
