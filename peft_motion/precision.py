@@ -3,7 +3,9 @@
 Only the convolutions (and matmuls) run in bfloat16 under ``torch.autocast``; weights, optimiser state and
 gradients stay float32. The parts where rounding matters are computed from float32 logits outside the
 autocast region: the BCE loss, softmax / softargmax, the goal probabilities that are sampled, TTST's k-means.
-``auto`` picks ``bf16`` where the device has native bfloat16 arithmetic and ``fp32`` elsewhere.
+``auto`` picks ``bf16`` where the device has native bfloat16 arithmetic and ``fp32`` elsewhere. An explicit ``bf16``
+where it has none (an AVX2-only CPU) still runs, by emulation: about 10x slower than fp32 per convolution on an AVX2
+AMD EPYC (one 3x3 conv, 64 channels, 96x96, batch 10), so it warns.
 """
 
 from __future__ import annotations
@@ -12,8 +14,10 @@ import contextlib
 
 import torch
 
+from peft_motion.output import warn
 
-__all__ = ["PRECISIONS", "autocast", "check_precision", "native_bf16", "resolve_precision"]
+
+__all__ = ["PRECISIONS", "autocast", "check_precision", "native_bf16", "resolve_precision", "run_precision"]
 
 PRECISIONS = ("fp32", "bf16", "auto")
 
@@ -34,10 +38,23 @@ def native_bf16(device_type: str = "cpu") -> bool:
 
 
 def resolve_precision(precision: str, device_type: str = "cpu") -> str:
-    """``fp32`` or ``bf16``: ``auto`` becomes ``bf16`` where :func:`native_bf16` holds."""
+    """``fp32`` or ``bf16``: ``auto`` becomes ``bf16`` where :func:`native_bf16` holds (an explicit ``bf16`` where
+    it does not warns: emulated, it is slower than ``fp32``)."""
     if check_precision(precision) == "auto":
         return "bf16" if native_bf16(device_type) else "fp32"
+    if precision == "bf16" and not native_bf16(device_type):
+        warn(
+            f"precision bf16: this {device_type} has no native bfloat16 (CPU: AMX or AVX512-BF16), so it is "
+            "emulated, about 10x slower than fp32; use precision auto or fp32 (rows logged in bf16 then count as "
+            "other settings)"
+        )
     return precision
+
+
+def run_precision(precision: str) -> str:
+    """What ``precision`` computes in here, on the device a run uses (CUDA where available, else the CPU): the
+    value a result is keyed by, so that ``auto`` runs of two machines never mix."""
+    return resolve_precision(precision, "cuda" if torch.cuda.is_available() else "cpu")
 
 
 def autocast(precision: str | None, device_type: str = "cpu"):

@@ -11,9 +11,13 @@ from ynet_testing import make_batch, tiny_model
 from peft_motion import MoSAConfig, ParallelConfig
 from peft_motion.models.ynet import fused
 from peft_motion.models.ynet.fused import bce_with_logits, conv_relu, plain_ops, run_layers
+from peft_motion.precision import native_bf16
 
 
 needs_onednn = pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="this torch build has no oneDNN")
+needs_native_bf16 = pytest.mark.skipif(
+    not native_bf16("cpu"), reason="the fused bf16 ops run only on a CPU with native bfloat16 (AMX / AVX512-BF16)"
+)
 
 
 def _reference(conv, x, add):
@@ -285,6 +289,40 @@ def test_a_training_step_is_the_same_with_and_without_fusion(kind):
 
 
 @pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
+def test_without_native_bf16_a_bf16_step_and_predict_run_the_plain_ops(kind, monkeypatch):
+    """On an AVX2-only CPU oneDNN's fused bf16 convolution raises; there every bf16 convolution takes the plain ops
+    (the fused BCE and the broadcast concatenation stay: the same numbers as inside ``plain_ops`` to float rounding)."""
+    monkeypatch.setattr(fused, "_FUSED_DTYPES", (torch.float32,))
+    monkeypatch.setattr(fused, "_SUBPIXEL_MIN_PIXELS", 4)
+    calls = [_count_applies(monkeypatch, op) for op in (fused._ConvReLU, fused._ConvCatReLU, fused._SubpixelConv)]
+    model = tiny_model(kind).to(memory_format=torch.channels_last)
+    batch = make_batch(model, height=64, width=64)
+
+    def step_and_predict():
+        model.zero_grad(set_to_none=True)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss = model(batch["scene"], batch["observed_maps"], batch["future"]).loss
+            loss.backward()
+            prediction = model.predict(
+                batch["scene"], batch["observed_maps"], num_goals=4, generator=torch.Generator().manual_seed(1)
+            )
+        return loss, [p.grad for p in model.parameters()], prediction.trajectories
+
+    loss, grads, trajectories = step_and_predict()
+    assert calls == [[], [], []]
+    with plain_ops():
+        reference = step_and_predict()
+    torch.testing.assert_close(loss, reference[0], rtol=1e-6, atol=0)
+    for grad, reference_grad in zip(grads, reference[1], strict=True):
+        torch.testing.assert_close(grad, reference_grad, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(trajectories, reference[2], rtol=1e-5, atol=1e-4)
+    conv, x = nn.Conv2d(3, 4, 3, padding=1), torch.randn(1, 3, 8, 8)
+    assert fused._fusable(conv, x) == torch.backends.mkldnn.is_available()  # fp32 still fuses
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert not fused._fusable(conv, x)
+
+
+@pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
 def test_predict_is_the_same_with_and_without_fusion(kind):
     model = tiny_model(kind).to(memory_format=torch.channels_last)
     batch = make_batch(model, height=64, width=64)
@@ -544,6 +582,7 @@ def test_subpixel_upsample_conv_under_bf16_autocast_gives_float32_gradients_with
 
 
 @needs_onednn
+@needs_native_bf16
 def test_upsample_conv_goes_sub_pixel_in_bf16_from_the_size_threshold_up_only(monkeypatch):
     torch.manual_seed(0)
     conv = nn.Conv2d(8, 4, 3, padding=1)
@@ -585,6 +624,7 @@ def test_upsample_conv_folds_a_mosa_layer_with_the_same_adapter_gradients(monkey
 
 
 @needs_onednn
+@needs_native_bf16
 @pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
 def test_a_bf16_training_step_with_sub_pixel_decoder_levels_is_within_bf16_rounding_of_the_plain_one(
     kind, monkeypatch

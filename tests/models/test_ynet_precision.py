@@ -1,10 +1,13 @@
 """bf16 autocast: convolutions in bfloat16, loss / sampling in float32, results close to float32."""
 
+import warnings
+
 import pytest
 import torch
 from ynet_testing import make_batch, tiny_model
 
-from peft_motion.precision import autocast, check_precision, native_bf16, resolve_precision
+from peft_motion import precision
+from peft_motion.precision import autocast, check_precision, native_bf16, resolve_precision, run_precision
 
 
 @pytest.mark.parametrize("kind", ["ynet", "ynet_mod"])
@@ -87,3 +90,16 @@ def test_encoder_inputs_are_cast_once_to_what_autocast_gives_the_first_convs(kin
         reference = model.encoder(*fp32_inputs)
     assert all(torch.equal(f, r) for f, r in zip(features, reference))  # bit for bit
     assert model.encode(scene, maps)[0].dtype == torch.float32  # no autocast: no cast
+
+
+def test_explicit_bf16_without_native_support_warns_and_auto_resolves_to_fp32(monkeypatch):
+    monkeypatch.setattr(precision, "native_bf16", lambda device_type="cpu": False)
+    with pytest.warns(UserWarning, match="no native bfloat16.*emulated"):
+        assert resolve_precision("bf16") == "bf16"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert resolve_precision("auto") == "fp32" and run_precision("auto") == "fp32"
+    monkeypatch.setattr(precision, "native_bf16", lambda device_type="cpu": True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert resolve_precision("bf16") == "bf16" and run_precision("auto") == "bf16"

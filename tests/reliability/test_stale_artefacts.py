@@ -163,3 +163,21 @@ def test_rows_keyed_by_the_checkpoints_location_still_count_and_other_settings_a
     with pytest.warns(UserWarning, match=r"1 logged run\(s\) .* other settings .*full/n4/seed2"):
         loaded = log.load(wanted)
     assert list(loaded) == ["full/n4/seed1"]
+
+
+def test_auto_precision_is_keyed_by_what_it_ran_in_so_two_machines_never_mix(tiny_experiment, monkeypatch):
+    from peft_motion import precision
+    from peft_motion.training.benchmark.provenance import generalization_settings, pretrain_settings
+
+    auto = load_experiment_config(_variant(tiny_experiment, "auto", "name:", "precision: auto\nname:"))
+    bf16 = load_experiment_config(_variant(tiny_experiment, "bf16", "name:", "precision: bf16\nname:"))
+    fp32 = load_experiment_config(_variant(tiny_experiment, "fp32", "name:", "precision: fp32\nname:"))
+
+    def keys(config):
+        return pretrain_settings(config), generalization_settings(config, config.output_dir / "pretrained")
+
+    monkeypatch.setattr(precision, "native_bf16", lambda device_type="cpu": True)  # an AMX / AVX512-BF16 CPU
+    with_native = keys(auto)
+    assert with_native == keys(bf16)
+    monkeypatch.setattr(precision, "native_bf16", lambda device_type="cpu": False)  # an AVX2-only CPU
+    assert keys(auto) == keys(fp32) != with_native

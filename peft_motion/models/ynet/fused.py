@@ -12,10 +12,10 @@ Y-Net-Mod's per-level ``cat(scene, motion)`` is written once in the model's layo
 convolution of the low-resolution map with a sub-pixel kernel (:func:`upsample_conv`), so the upsampled map is never
 written either. Adapter layers whose adapters fold into one convolution (MoSA ``kernel`` layout, parallel
 adapters) are fused the same way. Where the fused op cannot run or must not (not CPU, a conv that is not a plain
-``nn.Conv2d``, forward hooks, a build without oneDNN, inside :func:`plain_ops`), the same result is computed with the
-usual ops. In fp32 both give the same numbers to float rounding; in bf16 the fused sum adds before rounding to bfloat16
-(on the real benchmark, top-20 ADE moves by at most 0.003 px, FDE not at all). Double backward through a fused op is not
-supported.
+``nn.Conv2d``, forward hooks, a build without oneDNN, bfloat16 on a CPU without native bfloat16, inside
+:func:`plain_ops`), the same result is computed with the usual ops. In fp32 both give the same numbers to float
+rounding; in bf16 the fused sum adds before rounding to bfloat16 (on the real benchmark, top-20 ADE moves by at most
+0.003 px, FDE not at all). Double backward through a fused op is not supported.
 """
 
 from __future__ import annotations
@@ -31,9 +31,14 @@ from torch import Tensor, nn
 from torch.autograd.function import once_differentiable
 from torch.nn.modules import module as module_state
 
+from ...precision import native_bf16
+
 
 _FUSION_ENABLED = ContextVar("peft_motion_fusion_enabled", default=True)  # per thread / task, not process-wide
 _HAS_FUSED_CONV = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
+# oneDNN's fused bfloat16 convolution needs the CPU's own bfloat16 support (AMX, AVX512-BF16 or AVX-NE-CONVERT);
+# elsewhere (an AVX2-only CPU) it raises, and the plain ops compute bfloat16 without it.
+_FUSED_DTYPES = (torch.float32, torch.bfloat16) if native_bf16("cpu") else (torch.float32,)
 
 
 @contextmanager
@@ -51,8 +56,8 @@ def is_channels_last(tensor: Tensor) -> bool:
 
 
 def _fusable(conv: nn.Module, x: Tensor, with_add: bool = False) -> bool:
-    """Whether oneDNN can run the conv with its post-ops; a fused sum needs channels_last input (in NCHW torch
-    falls back to an ``add_relu`` that has no bfloat16 kernel)."""
+    """Whether oneDNN can run the conv with its post-ops: on CPU, in a dtype it fuses there (:data:`_FUSED_DTYPES`);
+    a fused sum needs channels_last input (in NCHW torch falls back to an ``add_relu`` that has no bfloat16 kernel)."""
     return (
         _HAS_FUSED_CONV
         and _FUSION_ENABLED.get()
@@ -61,6 +66,7 @@ def _fusable(conv: nn.Module, x: Tensor, with_add: bool = False) -> bool:
         and conv.padding_mode == "zeros"
         and not isinstance(conv.padding, str)
         and x.device.type == "cpu"
+        and compute_dtype(x) in _FUSED_DTYPES
     )
 
 

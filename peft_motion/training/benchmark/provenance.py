@@ -4,7 +4,8 @@ A pretraining folder, an adaptation run folder and a row of ``results.jsonl`` ca
 (``settings.json`` in a folder, ``"settings"`` in a row). A folder whose digest differs from the current settings
 (or that has none, or when a fresh run is asked for) is moved aside to ``<name>.stale-<k>`` with a warning, never
 deleted nor reused; rows of other settings are ignored by the tables. A shipped checkpoint counts by its weights'
-content, so artefacts move between checkouts and machines.
+content, so artefacts move between checkouts and machines; the precision counts as what it resolved to (``auto``
+is ``bf16`` on a CPU with native bfloat16 and ``fp32`` on one without), so runs of two machines never mix.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 
 from peft_motion.data.cache import file_identity, save_json
 from peft_motion.output import warn
+from peft_motion.precision import run_precision
 
 
 __all__ = [
@@ -55,7 +57,7 @@ def pretrain_settings(config) -> dict:
         "data": _data_fields(config),
         "model": _fields(config.model),
         "pretrain": _fields(config.pretrain, drop=("checkpoint",)),
-        "precision": config.precision,
+        "precision": run_precision(config.precision),  # auto keyed by what it ran in
         "validation": {"num_samples": config.evaluation.num_samples, "val_rounds": config.evaluation.val_rounds},
     }
 
@@ -105,7 +107,7 @@ def generalization_settings(config, pretrained: Path, by_location: bool = False)
         "data": _data_fields(config),
         # paired_against is a table setting; val_loss adds a curve and changes no error or selection
         "evaluation": _fields(config.evaluation, drop=("paired_against", "val_loss")),
-        "precision": config.precision,
+        "precision": run_precision(config.precision),  # auto keyed by what it ran in
     }
 
 
