@@ -24,6 +24,7 @@ def scaled_down(tmp_path, monkeypatch):
     monkeypatch.setenv("PEFT_MOTION_CACHE", str(tmp_path / "cache"))
     config = yaml.safe_load(CONFIG.read_text())
     config.update(output_dir=str(tmp_path / "out"), show_progress=False, workers=1, torch_threads=2)
+    config["precision"] = "auto"  # the shipped bf16 where the CPU has it; emulated bf16 would be ~10x slower
     config["data"]["root"] = str(SDD)
     config["data"].pop("split_seeds", None)  # one target split (the shipped benchmark repeats three)
     config["data"]["source"]["scenes"] = ["quad_3"]  # the own-domain row on one video's pedestrians
