@@ -6,6 +6,7 @@ import json
 import pytest
 
 from peft_motion.cli import main
+from peft_motion.training.benchmark.provenance import machine
 from peft_motion.training.benchmark.results import ResultsLog
 from peft_motion.training.schema.config import load_experiment_config
 
@@ -86,6 +87,8 @@ def test_benchmark_rows_are_keyed_and_no_resume_is_fresh(tiny_experiment, capsys
     assert main(["benchmark", str(tiny_experiment)]) == 0
     first = log.load()
     assert len(first) == 4 and all(len(r["settings"]) == 16 for r in first.values())  # own domain, gen., 2 methods
+    assert all(r["machine"] == machine() for r in first.values())  # where each row computed, outside its digest
+    assert f"Computed on: {machine()['cpu']}" in (config.output_dir / "table.md").read_text()
     changed = _variant(tiny_experiment, "adapt_lr", "full: {learning_rate: 5.0e-5}", "full: {learning_rate: 1.0e-4}")
     with pytest.warns(UserWarning):
         assert main(["benchmark", str(changed)]) == 0

@@ -80,3 +80,17 @@ def test_reference_rows_come_first_and_methods_without_an_n_show_a_dash(tmp_path
     assert lines[4] == "| mosa_r3 | 7 | — | 4.00 ± 0.00 |"
     rows = list(csv.DictReader(csv_path.open()))
     assert any(r["method"] == "constant velocity (1 guess)" and r["metric"] == "min_ade_20" for r in rows)
+
+
+def test_tables_say_which_machines_computed_their_rows_and_nothing_for_logs_without_it(tmp_path):
+    records = [_record(GENERALIZATION, 0, 1, 9.0, 0), _record("mosa", 10, 1, 5.0), _record("mosa", 10, 2, 6.0)]
+    assert "Computed on" not in write_tables(records, tmp_path)[2]  # an older log: its tables stay as they were
+    amx = {"cpu": "Intel Xeon", "native_bf16": True, "device": "cpu", "torch": "2.14.1"}
+    avx2 = {"cpu": "AMD EPYC", "native_bf16": False, "device": "cpu", "torch": "2.14.1"}
+    records[1]["machine"], records[2]["machine"] = amx, avx2
+    markdown = write_tables(records, tmp_path)[2]
+    assert markdown.count("Computed on") == 1
+    assert (
+        "Computed on: Intel Xeon, native bf16 (1 row); AMD EPYC, no native bf16 (1 row); 1 row logged without it."
+        in markdown
+    )

@@ -144,9 +144,11 @@ def _run_one(config: ExperimentConfig, data, run: Run, pretrained: Path, resume:
     else:
         method = config.method(run.method)
         record = adapt(config, data, method, run.n_target, run.seed, run_dir, pretrained, resume).record()
+    from peft_motion.training.benchmark.provenance import machine
+
     if run.split is not None:
         record["split"] = run.split
-    return {**record, "settings": run_settings(config, run, pretrained)}
+    return {**record, "settings": run_settings(config, run, pretrained), "machine": machine()}
 
 
 class SplitData:

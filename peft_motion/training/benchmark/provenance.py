@@ -15,17 +15,21 @@ import functools
 import hashlib
 import json
 import os
+import platform
 from pathlib import Path
+
+import torch
 
 from peft_motion.data.cache import file_identity, save_json
 from peft_motion.output import warn
-from peft_motion.precision import run_precision
+from peft_motion.precision import native_bf16, run_precision
 
 
 __all__ = [
     "adaptation_settings",
     "claim_folder",
     "generalization_settings",
+    "machine",
     "move_aside",
     "pretrain_settings",
     "settings_digest",
@@ -119,6 +123,22 @@ def adaptation_settings(config, method, n_target: int, seed: int, pretrained: Pa
         "n_target": n_target,
         "seed": seed,
     }
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            return next(line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
+
+
+@functools.cache
+def machine() -> dict:
+    """Where a run computed, logged beside its row but not in its digest (CPU kinds round some sums differently, so
+    a table says which machines made its rows): the CPU model, whether it has native bfloat16, the device, torch."""
+    device = torch.cuda.get_device_name() if torch.cuda.is_available() else "cpu"
+    return {"cpu": _cpu_name(), "native_bf16": native_bf16("cpu"), "device": device, "torch": torch.__version__}
 
 
 def move_aside(path: Path, reason: str) -> Path:

@@ -273,6 +273,27 @@ def _noise_lines(
     return lines
 
 
+def _machines(records) -> str:
+    """Which machines computed the rows (CPU kinds round some sums differently); nothing for logs that predate it."""
+    from collections import Counter
+
+    kinds = Counter(
+        (r["machine"]["cpu"], r["machine"]["native_bf16"], r["machine"]["device"]) for r in records if "machine" in r
+    )
+    if not kinds:
+        return ""
+
+    def count(rows: int) -> str:
+        return f"{rows} row{'s' * (rows != 1)}"
+
+    shown = [
+        f"{cpu}{'' if device == 'cpu' else f' + {device}'}, {'native' if native else 'no native'} bf16 ({count(rows)})"
+        for (cpu, native, device), rows in kinds.most_common()
+    ]
+    unknown = sum("machine" not in r for r in records)
+    return f"Computed on: {'; '.join(shown)}" + (f"; {count(unknown)} logged without it." if unknown else ".")
+
+
 def _chosen_groups(records) -> str:
     """For methods with ``groups: auto``: how often each group set was chosen, per method and N_target."""
     from collections import Counter
@@ -349,9 +370,7 @@ def write_tables(
                 )
             row = [method, n_target, stats["trainable"], metric, stats["mean"], stats["std"], stats["runs"]]
             rows.append([*row, splits, seeds, *paired])
-    chosen = _chosen_groups(records)
-    if chosen:
-        sections.append(chosen)
+    sections += [extra for extra in (_chosen_groups(records), _machines(records)) if extra]
     markdown = "\n\n".join(sections) + "\n"
     buffer = io.StringIO()
     writer = csv.writer(buffer)
