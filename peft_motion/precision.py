@@ -4,8 +4,8 @@ Only the convolutions (and matmuls) run in bfloat16 under ``torch.autocast``; we
 gradients stay float32. The parts where rounding matters are computed from float32 logits outside the
 autocast region: the BCE loss, softmax / softargmax, the goal probabilities that are sampled, TTST's k-means.
 ``auto`` picks ``bf16`` where the device has native bfloat16 arithmetic and ``fp32`` elsewhere. An explicit ``bf16``
-where it has none (an AVX2-only CPU) still runs, by emulation: about 10x slower than fp32 per convolution on an AVX2
-AMD EPYC (one 3x3 conv, 64 channels, 96x96, batch 10), so it warns.
+where it has none (an AVX2-only CPU) still runs, by emulation, and warns: in one check on an AVX2 AMD EPYC a 3x3
+conv (64 channels, 96x96, batch 10, one thread) took 10.6x its fp32 time.
 """
 
 from __future__ import annotations
