@@ -137,6 +137,8 @@ def accepted_settings(config: ExperimentConfig, run: Run, pretrained: Path) -> s
 
 
 def _run_one(config: ExperimentConfig, data, run: Run, pretrained: Path, resume: bool = True) -> dict:
+    from peft_motion.training.benchmark.provenance import machine
+
     run_dir = config.output_dir / "runs" / run.folder
     if run.method in _REFERENCE_SPLITS:
         result = generalization_error(config, data, run.seed, run_dir, pretrained, split=_REFERENCE_SPLITS[run.method])
@@ -144,8 +146,6 @@ def _run_one(config: ExperimentConfig, data, run: Run, pretrained: Path, resume:
     else:
         method = config.method(run.method)
         record = adapt(config, data, method, run.n_target, run.seed, run_dir, pretrained, resume).record()
-    from peft_motion.training.benchmark.provenance import machine
-
     if run.split is not None:
         record["split"] = run.split
     return {**record, "settings": run_settings(config, run, pretrained), "machine": machine()}
