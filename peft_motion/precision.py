@@ -11,6 +11,7 @@ conv (64 channels, 96x96, batch 10, one thread) took 10.6x its fp32 time.
 from __future__ import annotations
 
 import contextlib
+import functools
 
 import torch
 
@@ -28,8 +29,9 @@ def check_precision(precision: str) -> str:
     return precision
 
 
+@functools.cache
 def native_bf16(device_type: str = "cpu") -> bool:
-    """Whether ``device_type`` computes bfloat16 natively (CPU: oneDNN's AMX / AVX512-BF16 check)."""
+    """Whether ``device_type`` computes bfloat16 natively (CPU: oneDNN's AMX / AVX512-BF16 check; asked once)."""
     if device_type == "cuda":
         return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
     if device_type == "cpu":
@@ -43,12 +45,18 @@ def resolve_precision(precision: str, device_type: str = "cpu") -> str:
     if check_precision(precision) == "auto":
         return "bf16" if native_bf16(device_type) else "fp32"
     if precision == "bf16" and not native_bf16(device_type):
-        warn(
-            f"precision bf16: this {device_type} has no native bfloat16 (CPU: AMX or AVX512-BF16), so it is "
-            "emulated, about 10x slower than fp32; use precision auto or fp32 (rows logged in bf16 then count as "
-            "other settings)"
-        )
+        _warn_emulated_bf16(device_type)
     return precision
+
+
+@functools.cache
+def _warn_emulated_bf16(device_type: str) -> None:
+    """Once per process and device: every forward under ``autocast`` resolves its precision again."""
+    warn(
+        f"precision bf16: this {device_type} has no native bfloat16 (CPU: AMX or AVX512-BF16), so it is emulated, "
+        "about 10x slower than fp32; set precision: auto or fp32 (a benchmark: --set precision=fp32, whose rows "
+        "then make a table of their own)"
+    )
 
 
 def run_precision(precision: str) -> str:

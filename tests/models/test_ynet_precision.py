@@ -94,8 +94,12 @@ def test_encoder_inputs_are_cast_once_to_what_autocast_gives_the_first_convs(kin
 
 def test_explicit_bf16_without_native_support_warns_and_auto_resolves_to_fp32(monkeypatch):
     monkeypatch.setattr(precision, "native_bf16", lambda device_type="cpu": False)
+    precision._warn_emulated_bf16.cache_clear()  # it warns once per process: earlier tests may have used it
     with pytest.warns(UserWarning, match="no native bfloat16.*emulated"):
         assert resolve_precision("bf16") == "bf16"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert resolve_precision("bf16") == "bf16"  # not again: autocast resolves at every forward
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert resolve_precision("auto") == "fp32" and run_precision("auto") == "fp32"

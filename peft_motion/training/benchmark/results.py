@@ -19,7 +19,7 @@ import io
 import json
 import os
 import warnings
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -275,8 +275,6 @@ def _noise_lines(
 
 def _machines(records) -> str:
     """Which machines computed the rows (CPU kinds round some sums differently); nothing for logs that predate it."""
-    from collections import Counter
-
     kinds = Counter(
         (r["machine"]["cpu"], r["machine"]["native_bf16"], r["machine"]["device"]) for r in records if "machine" in r
     )
@@ -296,8 +294,6 @@ def _machines(records) -> str:
 
 def _chosen_groups(records) -> str:
     """For methods with ``groups: auto``: how often each group set was chosen, per method and N_target."""
-    from collections import Counter
-
     counts = defaultdict(Counter)
     for record in records:
         if record.get("selection"):
