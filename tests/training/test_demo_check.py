@@ -13,6 +13,7 @@ from peft_motion.training.benchmark.demo_check import (
     load_reference,
     make_reference,
     read_table_cells,
+    reference_path,
 )
 from peft_motion.training.benchmark.results import GENERALIZATION, OWN_DOMAIN, write_tables
 
@@ -140,7 +141,32 @@ def test_a_broken_reference_names_its_file_and_field(table, config, tmp_path):
         load_reference(path)
 
 
-def test_shipped_reference_is_for_the_shipped_demo_config():
-    reference = load_reference(REPO / "experiments" / "demo_reference.json")
-    assert reference["config_digest"] == config_digest(REPO / "experiments" / "demo.yaml")
+@pytest.mark.parametrize("precision", ["bf16", "fp32"])
+def test_shipped_reference_is_for_the_shipped_demo_config_and_its_precision(precision):
+    config = REPO / "experiments" / "demo.yaml"
+    path = reference_path(config, precision)
+    assert path == REPO / "experiments" / f"demo_reference_{precision}.json"
+    reference = load_reference(path)
+    assert reference["config_digest"] == config_digest(config)
+    assert reference["precision"] == precision
     assert reference["tolerance"] == DEMO_TOLERANCE
+
+
+def test_the_demo_command_checks_against_the_reference_of_the_precision_it_ran_in(table, config, monkeypatch, capsys):
+    from types import SimpleNamespace
+
+    import peft_motion.precision
+    from peft_motion.training import commands
+    from peft_motion.training.benchmark import protocol
+
+    monkeypatch.setattr(commands, "_load", lambda args: SimpleNamespace(path=config, precision="auto"))
+    monkeypatch.setattr(commands, "_data", lambda config: None)
+    monkeypatch.setattr(commands, "_print_benchmark", lambda result: None)
+    monkeypatch.setattr(protocol, "run_benchmark", lambda config, data: SimpleNamespace(table_csv=table))
+    for precision, shift in (("bf16", 0.0), ("fp32", 5.0)):
+        reference = _reference(table, config, **{"mosa/10/min_fde_20": shift})
+        reference_path(config, precision).write_text(json.dumps({**reference, "precision": precision}))
+    for precision, status in (("bf16", 0), ("fp32", 1)):
+        monkeypatch.setattr(peft_motion.precision, "resolve_precision", lambda *args, ran=precision: ran)
+        assert commands._demo(SimpleNamespace(check=True)) == status
+        assert f"demo_reference_{precision}.json" in capsys.readouterr().out.splitlines()[-1]

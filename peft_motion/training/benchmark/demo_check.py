@@ -1,11 +1,13 @@
-"""The demo's self-check: its table against the documented numbers (``experiments/demo_reference.json``).
+"""The demo's self-check: its table against the documented numbers (``experiments/demo_reference_bf16.json``
+and ``experiments/demo_reference_fp32.json``).
 
 bf16 results repeat to the last digit only on the same CPU kind with the same code: another CPU kind (AMX, or
 AVX512-BF16 alone) rounds some sums differently, and 100 epochs of training carry that into the adapted cells. The
 rows without training (constant velocity, the base on its own domain, the generalization error) are checked
 tightly, each adapted cell within ``max(adapted_floor, adapted_std_multiple × its reference seed std)``
 (``experiments/README.md`` gives the measured reasons). The reference applies only to the config it was made
-with (the digest of its YAML values, paths left out) at the precision it was made in.
+with (the digest of its YAML values, paths left out) at the precision it was made in: one file per precision,
+:func:`reference_path`.
 
 ``python -m peft_motion.training.benchmark.demo_check OUTPUT_DIR CONFIG REFERENCE [NOTE=TEXT ...]`` writes a reference from a
 finished demo's ``table.csv``, with the precision ``auto`` resolves to on this machine.
@@ -34,6 +36,7 @@ __all__ = [
     "load_reference",
     "make_reference",
     "read_table_cells",
+    "reference_path",
 ]
 
 # YAML values that choose where files go (or how progress shows), not what is computed.
@@ -43,6 +46,12 @@ _CELL_FIELDS = ("method", "n_target", "metric", "mean", "std")
 _METRIC_NAMES = {"min_fde_20": "FDE", "min_ade_20": "ADE"}
 # Pixels; experiments/README.md (the demo's section) gives the measurements behind these numbers.
 DEMO_TOLERANCE = {"reference_rows": 0.05, "adapted_floor": 1.0, "adapted_std_multiple": 1.0}
+
+
+def reference_path(config_path: str | os.PathLike, precision: str) -> Path:
+    """Where the documented numbers of a run in ``precision`` lie: ``demo_reference_<precision>.json`` beside the
+    config."""
+    return Path(config_path).parent / f"demo_reference_{precision}.json"
 
 
 def config_digest(config_path: str | os.PathLike) -> str:
@@ -170,7 +179,9 @@ def demo_check(config_path, precision: str, table_csv, reference_path) -> tuple[
     """The check's lines to print and whether it passed (True when it does not apply: the lines say why)."""
     reference_path = Path(reference_path)
     if not reference_path.is_file():
-        return [f"demo check: does not apply: no reference at {reference_path}"], True
+        return [
+            f"demo check: does not apply: no reference at {reference_path} (no numbers documented for this precision)"
+        ], True
     reference = load_reference(reference_path)
     made_for = reference.get("config", "its config")
     digest = config_digest(config_path)
