@@ -51,6 +51,10 @@ def main(config_path: str, out_path: str) -> None:
         }
         with open(out_path, "w") as handle:
             json.dump(report, handle)
+    # Leaving with the gloo group alive let its threads be torn down at exit: once, in CI, rank 0 aborted there
+    # ("terminate called without an active exception") after the work was done.
+    torch.distributed.barrier()
+    torch.distributed.destroy_process_group()
 
 
 if __name__ == "__main__":
