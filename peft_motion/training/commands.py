@@ -469,7 +469,7 @@ def _print_benchmark(result, revalidated: bool = False) -> None:
 def _demo(args) -> int:
     """Run the demo, then check its table against the documented numbers: exit status 1 when a cell is outside."""
     from peft_motion.precision import resolve_precision
-    from peft_motion.training.benchmark.demo_check import demo_check, reference_path
+    from peft_motion.training.benchmark.demo_check import demo_check
     from peft_motion.training.benchmark.protocol import run_benchmark
 
     start = time.perf_counter()
@@ -480,7 +480,6 @@ def _demo(args) -> int:
     if not args.check:
         print("demo check: skipped (--no-check)")
         return 0
-    precision = resolve_precision(config.precision)
-    lines, passed = demo_check(config.path, precision, result.table_csv, reference_path(config.path, precision))
+    lines, passed = demo_check(config.path, resolve_precision(config.precision), result.table_csv)
     print("\n".join(lines))
     return 0 if passed else 1

@@ -175,30 +175,29 @@ def make_reference(cells: dict[tuple[str, int, str], dict], config_path, precisi
     }
 
 
-def demo_check(config_path, precision: str, table_csv, reference_path) -> tuple[list[str], bool]:
-    """The check's lines to print and whether it passed (True when it does not apply: the lines say why)."""
-    reference_path = Path(reference_path)
-    if not reference_path.is_file():
-        return [
-            f"demo check: does not apply: no reference at {reference_path} (no numbers documented for this precision)"
-        ], True
-    reference = load_reference(reference_path)
-    made_for = reference.get("config", "its config")
+def demo_check(config_path, precision: str, table_csv, reference=None) -> tuple[list[str], bool]:
+    """The check's lines to print and whether it passed (True when it does not apply: the lines say why), against
+    ``reference`` (default: :func:`reference_path` of the config and ``precision``)."""
+    path = Path(reference) if reference is not None else reference_path(config_path, precision)
+    if not path.is_file():
+        return [f"demo check: does not apply: no reference at {path} (no numbers documented for {precision})"], True
+    expected = load_reference(path)
+    made_for = expected.get("config", "its config")
     digest = config_digest(config_path)
-    if digest != reference["config_digest"]:
+    if digest != expected["config_digest"]:
         reason = (
-            f"{config_path} has other values than {made_for}, which {reference_path} was made with (config digest "
-            f"{digest} vs {reference['config_digest']}): the documented numbers are for that config only"
+            f"{config_path} has other values than {made_for}, which {path} was made with (config digest "
+            f"{digest} vs {expected['config_digest']}): the documented numbers are for that config only"
         )
         return [f"demo check: does not apply: {reason}"], True
-    if precision != reference["precision"]:
+    if precision != expected["precision"]:
         reason = (
-            f"this run computed in {precision}, {reference_path} was made in {reference['precision']} "
+            f"this run computed in {precision}, {path} was made in {expected['precision']} "
             "(precision auto picks bf16 only where the CPU has native bfloat16)"
         )
         return [f"demo check: does not apply: {reason}"], True
-    result = check_cells(read_table_cells(table_csv), reference)
-    return [*result.outside, f"{result.summary()} (against {reference_path})"], result.passed
+    result = check_cells(read_table_cells(table_csv), expected)
+    return [*result.outside, f"{result.summary()} (against {path})"], result.passed
 
 
 def _write_reference(argv: list[str]) -> None:
