@@ -4,7 +4,7 @@ Each command group lives in the module that owns its work and adds its sub-comma
 ``add_*_commands(subparsers)`` function; this file only assembles them. Errors from what the user gave (the
 package's ``PeftMotionError`` types) and a SIGTERM print one line,
 ``peft-motion <command>: error: …``; ``--debug`` (anywhere on the line) or ``PEFT_MOTION_DEBUG=1`` shows the
-traceback instead.
+traceback instead. Under ``torchrun`` the command destroys the process group before it returns.
 """
 
 import argparse
@@ -40,7 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     from peft_motion.errors import PeftMotionError
 
     try:
-        return int(args.handler(args) or 0)
+        code = int(args.handler(args) or 0)
+        _leave_process_group(finished=True)
+        return code
     except PeftMotionError as error:
         if debug:
             raise
@@ -55,6 +57,23 @@ def main(argv: list[str] | None = None) -> int:
         number = int(str(error).rsplit(" ", 1)[-1])
         _error_line(command, f"interrupted by signal {number} ({signal.Signals(number).name}); finished work is kept")
         return 128 + number
+    finally:
+        _leave_process_group(finished=False)
+
+
+def _leave_process_group(finished: bool) -> None:
+    """Destroy the ``torch.distributed`` group a ``torchrun`` launch created, after a barrier when the command finished.
+
+    Left alive, its gloo threads are torn down at interpreter exit, which once aborted a process after its work was
+    done ("terminate called without an active exception"). No barrier after an error: the other processes may never
+    reach it (torchrun stops them).
+    """
+    distributed = sys.modules.get("torch.distributed")
+    if distributed is None or not distributed.is_available() or not distributed.is_initialized():
+        return
+    if finished:
+        distributed.barrier()
+    distributed.destroy_process_group()
 
 
 def _error_line(command: str, message: str) -> None:

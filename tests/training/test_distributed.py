@@ -1,4 +1,5 @@
-"""Two CPU processes under torchrun (gloo): training stays in sync and evaluation covers each window once."""
+"""Two CPU processes under torchrun (gloo): training stays in sync and evaluation covers each window once; the
+command line leaves no process group behind."""
 
 import json
 import os
@@ -36,3 +37,24 @@ def test_two_process_torchrun_trains_in_sync_and_gathers_every_test_window_once(
     assert outcome["num_predictions"] == outcome["num_test"] == len(data.target_test)
     assert outcome["test_ids"] == sorted(data.target_test.indices.tolist())
     assert outcome["metrics"]["test_min_ade_5"] > 0
+
+
+@pytest.fixture
+def process_group(tmp_path):
+    """A one-process gloo group, as ``torchrun`` leaves one to the command it launches."""
+    import torch.distributed as dist
+
+    dist.init_process_group("gloo", init_method=f"file://{tmp_path / 'store'}", rank=0, world_size=1)
+    yield dist
+    if dist.is_initialized():
+        dist.destroy_process_group()
+
+
+@pytest.mark.parametrize("finishes", [True, False], ids=["finished", "error"])
+def test_the_command_line_destroys_the_process_group_it_was_launched_in(process_group, tmp_path, finishes):
+    from peft_motion.cli import main
+
+    world = tmp_path / "world"
+    argv = ["synth", "--out", str(world)] if finishes else ["benchmark", str(tmp_path / "missing.yaml")]
+    assert main(argv) == (0 if finishes else 2)
+    assert not process_group.is_initialized()
