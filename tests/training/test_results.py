@@ -94,3 +94,19 @@ def test_tables_say_which_machines_computed_their_rows_and_nothing_for_logs_with
         "Computed on: Intel Xeon, native bf16 (1 row); AMD EPYC, no native bf16 (1 row); 1 row logged without it."
         in markdown
     )
+
+
+def test_a_cell_with_fewer_runs_than_the_table_says_so_and_full_cells_do_not(tmp_path):
+    records = [{**_record(GENERALIZATION, 0, 1, 9.0, 0), "split": split} for split in (1, 2, 3)]
+    records.append({**_record(OWN_DOMAIN, 0, 1, 3.0, 0), "split": 1})  # one run by design, never marked
+    records += [{**_record("full", n, 1, 5.0 + split), "split": split} for n in (10, 30) for split in (1, 2, 3)]
+    records += [{**_record("mosa", 10, 1, 6.0 + split), "split": split} for split in (1, 2, 3)]
+    records.append({**_record("mosa", 30, 1, 8.0), "split": 1})  # a benchmark still running: split 1 only
+    markdown = write_tables(records, tmp_path)[2]
+    fde = markdown.split("\n\n")[1]
+    assert "| mosa | 7 | 8.00 ± 0.82 | 8.00 ± 0.00 (1 of 3 runs) |" in fde
+    assert "| full | 7 | 7.00 ± 0.82 | 7.00 ± 0.82 |" in fde
+    assert "base on its own domain (source test) | 0 | 3.00 ± 0.00 | 3.00 ± 0.00 |" in fde
+    assert "A cell marked (k of 3 runs) averages fewer runs than the table's 3 splits × 1 seeds" in markdown
+    complete = [r for r in records if not (r["method"] == "mosa" and r["n_target"] == 30)]
+    assert "of 3 runs" not in write_tables(complete, tmp_path)[2]

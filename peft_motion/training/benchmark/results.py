@@ -4,7 +4,8 @@ A run is identified by ``(method, n_target, seed)`` (under ``split<K>/`` when th
 split, ``data.split_seeds``); the generalization error (the pretrained model on the target test set, no
 adaptation) is stored under ``GENERALIZATION`` and the base's error on its own domain (the source test set) under
 ``OWN_DOMAIN``, both with ``n_target = 0``. Each row carries the run's test errors per window and sampling round
-(``per_window``). Tables give the mean ± std over splits × seeds per method and N_target, reference rows first
+(``per_window``). Tables give the mean ± std over splits × seeds per method and N_target (a cell with fewer runs
+says how many), reference rows first
 (constant velocity and any other fixed baseline, the base on its own domain, the generalization error) and the
 trainable-parameter count per method; then every adapted cell's paired difference against the generalization error
 and against a reference method (full fine-tuning unless ``evaluation.paired_against`` names another) with its
@@ -176,9 +177,11 @@ def _metric_title(metric: str) -> str:
 
 
 def _markdown_table(
-    summary: dict, metric: str, methods: list[str], n_targets: list[int], unit: str, references: dict, counts
+    summary: dict, metric: str, methods: list[str], n_targets: list[int], unit: str, references: dict, records
 ) -> str:
-    splits, seeds = counts
+    """The mean ± std table; a method's cell with fewer runs than the records' (split, seed) pairs says so."""
+    splits, seeds = _counts(records)
+    runs_per_cell = len({(r.get("split"), r["seed"]) for r in records if r["method"] != OWN_DOMAIN})
     spread = f"{splits} splits × {seeds} seeds" if splits > 1 else "seeds"
     header = ["method", "trainable params", *[f"N={n}" for n in n_targets]]
     lines = [
@@ -191,6 +194,12 @@ def _markdown_table(
     def cell(stats):
         return "—" if stats is None else f"{stats['mean']:.2f} ± {stats['std']:.2f}"
 
+    def is_partial(stats):
+        return stats is not None and stats["runs"] < runs_per_cell
+
+    def method_cell(stats):
+        return f"{cell(stats)} ({stats['runs']} of {runs_per_cell} runs)" if is_partial(stats) else cell(stats)
+
     for label, values in references.items():
         if metric in values:
             lines.append(f"| {label} | 0 | {' | '.join([f'{values[metric]:.2f}'] * len(n_targets))} |")
@@ -200,8 +209,15 @@ def _markdown_table(
             lines.append(f"| {label} | 0 | {' | '.join([cell(stats)] * len(n_targets))} |")
     for method in methods:
         trainable = next((s["trainable"] for (m, _), s in summary.items() if m == method), None)
-        cells = [cell(summary.get((method, n))) for n in n_targets]
+        cells = [method_cell(summary.get((method, n))) for n in n_targets]
         lines.append(f"| {method} | {'—' if trainable is None else f'{trainable:,}'} | {' | '.join(cells)} |")
+    if any(is_partial(summary.get((method, n))) for method in methods for n in n_targets):
+        note = (
+            f"A cell marked (k of {runs_per_cell} runs) averages fewer runs than the table's {spread} (a benchmark "
+            "not finished, or a method run on fewer seeds): its mean ± std is not comparable with the other rows; its "
+            "paired differences are, run by run."
+        )
+        lines += ["", note]
     return "\n".join(lines)
 
 
@@ -345,7 +361,7 @@ def write_tables(
         summary = summarize(records, metric)
         comparisons = paired_comparisons(records, metric, methods, n_targets, paired_against)
         sections.append(
-            _markdown_table(summary, metric, methods, n_targets, unit, references, _counts(records))
+            _markdown_table(summary, metric, methods, n_targets, unit, references, records)
             + "\n\n"
             + "\n".join(_noise_lines(records, metric, comparisons, unit, val_rounds, windows))
         )
