@@ -179,9 +179,11 @@ def _metric_title(metric: str) -> str:
 def _markdown_table(
     summary: dict, metric: str, methods: list[str], n_targets: list[int], unit: str, references: dict, records
 ) -> str:
-    """The mean ± std table; a method's cell with fewer runs than the records' (split, seed) pairs says so."""
+    """The mean ± std table; a method's cell with fewer runs than the (split, seed) pairs measured on ``metric``
+    says so."""
     splits, seeds = _counts(records)
-    runs_per_cell = len({(r.get("split"), r["seed"]) for r in records if r["method"] != OWN_DOMAIN})
+    measured = [r for r in records if r["method"] != OWN_DOMAIN and metric in r["metrics"]]
+    runs_per_cell = len({(r.get("split"), r["seed"]) for r in measured})
     spread = f"{splits} splits × {seeds} seeds" if splits > 1 else "seeds"
     header = ["method", "trainable params", *[f"N={n}" for n in n_targets]]
     lines = [
