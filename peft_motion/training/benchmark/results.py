@@ -257,7 +257,7 @@ def _noise_lines(
     of the validation, the resolution."""
     from peft_motion.training.benchmark.statistics import sampling_noise, validation_noise
 
-    generalization = _runs(records, GENERALIZATION, 0)
+    generalization = [r for r in _runs(records, GENERALIZATION, 0) if metric in r["metrics"]]
     lines = []
     if len(generalization) > 1:
         spread = float(np.std([r["metrics"][metric] for r in generalization]))
