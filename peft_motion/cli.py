@@ -39,9 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     command = " ".join(filter(None, (args.command, getattr(args, "dataset", None))))
     from peft_motion.errors import PeftMotionError
 
+    finished = False
     try:
         code = int(args.handler(args) or 0)
-        _leave_process_group(finished=True)
+        finished = True
         return code
     except PeftMotionError as error:
         if debug:
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         _error_line(command, f"interrupted by signal {number} ({signal.Signals(number).name}); finished work is kept")
         return 128 + number
     finally:
-        _leave_process_group(finished=False)
+        _leave_process_group(finished)
 
 
 def _leave_process_group(finished: bool) -> None:

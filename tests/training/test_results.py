@@ -113,10 +113,11 @@ def test_a_cell_with_fewer_runs_than_the_table_says_so_and_full_cells_do_not(tmp
 
 
 def test_a_metric_measured_on_fewer_rows_by_design_is_counted_over_those_rows(tmp_path):
-    records = [{**_record(m, n, 1, 5.0 + split, 0 if n == 0 else 7), "split": split} for split in (1, 2, 3)
-               for m, n in ((GENERALIZATION, 0), ("full", 10))]  # fmt: skip
-    for record in records:
-        if record["split"] == 1:  # e.g. a closed loop run on one split's scenes only
-            record["metrics"]["closed_loop_ade"] = 2.0
+    records = []
+    for split in (1, 2, 3):
+        for record in (_record(GENERALIZATION, 0, 1, 5.0 + split, 0), _record("full", 10, 1, 5.0 + split)):
+            if split == 1:  # e.g. a closed loop run on one split's scenes only
+                record["metrics"]["closed_loop_ade"] = 2.0
+            records.append({**record, "split": split})
     markdown = write_tables(records, tmp_path, metrics=("min_fde_20", "closed_loop_ade"))[2]
     assert "| full | 7 | 2.00 ± 0.00 |" in markdown and "of 3 runs" not in markdown
