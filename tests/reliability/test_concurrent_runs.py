@@ -4,6 +4,7 @@ lock taken over) and never a duplicate row in ``results.jsonl``. With real proce
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -36,6 +37,42 @@ def test_a_held_folder_is_refused_at_once_naming_the_holder_pid(tmp_path):
     finally:
         holder.kill()
         holder.wait(timeout=30)
+
+
+LATE_RECORD = (
+    "import fcntl, json, os, socket, sys, time\n"
+    "descriptor = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT)\n"
+    "fcntl.flock(descriptor, fcntl.LOCK_EX)\n"
+    "print('held', flush=True); time.sleep(0.5)\n"
+    "record = json.dumps({'pid': os.getpid(), 'host': socket.gethostname(), 'since': 'now'})\n"
+    "os.ftruncate(descriptor, 0); os.pwrite(descriptor, record.encode(), 0); time.sleep(120)\n"
+)
+
+
+@pytest.mark.parametrize("left_in_the_file", ["nothing", "a dead run's record"])
+def test_a_holder_caught_before_it_wrote_its_record_is_still_named(tmp_path, left_in_the_file):
+    """The holder takes the lock, then writes its PID: a run refused in between waits for the record (the CI failure
+    of two benchmarks started together named no PID) instead of reading an empty or a dead run's file."""
+    folder = tmp_path / "out"
+    folder.mkdir()
+    if left_in_the_file != "nothing":
+        dead = subprocess.Popen([sys.executable, "-c", "pass"])
+        dead.wait(timeout=30)
+        (folder / LOCK_FILE).write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname(), "since": "then"}))
+    holder = subprocess.Popen([sys.executable, "-c", LATE_RECORD, str(folder / LOCK_FILE)], stdout=subprocess.PIPE)
+    try:
+        assert holder.stdout.readline().strip() == b"held"
+        with pytest.raises(OutputDirError, match=rf"\(PID {holder.pid} on "), OutputDirLock(folder):
+            pass
+    finally:
+        holder.kill()
+        holder.wait(timeout=30)
+
+
+def test_a_shard_clears_a_dead_runs_record(tmp_path):
+    (tmp_path / LOCK_FILE).write_text(json.dumps({"pid": 1 << 30, "host": socket.gethostname(), "since": "then"}))
+    with OutputDirLock(tmp_path, shared=True):
+        assert (tmp_path / LOCK_FILE).read_text() == ""
 
 
 def test_the_lock_of_a_killed_holder_is_taken_over(tmp_path):

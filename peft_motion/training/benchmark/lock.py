@@ -50,7 +50,10 @@ class OutputDirLock:
         try:
             fcntl.flock(descriptor, mode if self.wait else mode | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = _read_holder(descriptor)
+            holder = _wait_for_holder_record(descriptor, mode)
+        else:
+            holder = None
+        if holder is not None:
             os.close(descriptor)
             who = (
                 f"PID {holder['pid']} on {holder.get('host', '?')}, since {holder.get('since', '?')}"
@@ -62,7 +65,9 @@ class OutputDirLock:
                 "to finish or choose another output_dir"
             ) from None
         self._descriptor = descriptor
-        if self.shared:
+        if self.shared:  # no exclusive holder is alive: a record left in the file is a dead one's
+            if _read_holder(descriptor):
+                os.ftruncate(descriptor, 0)
             return self
         holder = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%d %H:%M:%S")}
         os.ftruncate(descriptor, 0)
@@ -75,6 +80,39 @@ class OutputDirLock:
                 os.ftruncate(self._descriptor, 0)
             os.close(self._descriptor)  # closing releases the flock
             self._descriptor = None
+
+
+def _wait_for_holder_record(descriptor: int, mode: int, patience_s: float = 2.0) -> dict | None:
+    """The record of the run that holds the lock, or ``None`` once this process got the lock after all. An exclusive
+    holder writes its record just after taking the lock, so an empty file (or a dead process's record, left by a
+    killed run) is read again for ``patience_s`` (and the lock tried again, in case the holder has left) before it is
+    taken for shards, which record nothing."""
+    deadline = time.monotonic() + patience_s
+    while True:
+        holder = _read_holder(descriptor)
+        if _names_a_live_run(holder) or time.monotonic() > deadline:
+            return holder
+        time.sleep(0.02)
+        try:
+            fcntl.flock(descriptor, mode | fcntl.LOCK_NB)
+        except BlockingIOError:
+            continue
+        return None
+
+
+def _names_a_live_run(holder: dict) -> bool:
+    """Whether ``holder`` names a process that may be running (one on another host cannot be checked)."""
+    if "pid" not in holder:
+        return False
+    if holder.get("host") != socket.gethostname():
+        return True
+    try:
+        os.kill(int(holder["pid"]), 0)
+    except (ProcessLookupError, ValueError, OverflowError):
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
 
 
 def _read_holder(descriptor: int) -> dict:
