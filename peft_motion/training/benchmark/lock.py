@@ -28,10 +28,11 @@ LOCK_FILE = ".peft-motion.lock"
 
 class OutputDirLock:
     """``with OutputDirLock(folder):`` holds ``folder`` for this process, or raises ``OutputDirError`` naming the
-    holder's PID at once (no waiting; with ``wait``, blocks until the holder is done). ``name`` picks the lock file:
-    a benchmark shard holds its own (``shard_lock_name``), beside the whole folder's ``LOCK_FILE``. ``shared``
-    holds it beside other shared holders, excluding only an exclusive one; a shared holder records nothing in the
-    file (the file names the exclusive holder, for the message)."""
+    holder's PID without waiting for it (at most 2 s for a holder that has not written its record yet; with
+    ``wait``, blocks until the holder is done). ``name`` picks the lock file: a benchmark shard holds its own
+    (``shard_lock_name``), beside the whole folder's ``LOCK_FILE``. ``shared`` holds it beside other shared holders,
+    excluding only an exclusive one; a shared holder records nothing in the file (the file names the exclusive
+    holder, for the message)."""
 
     def __init__(self, folder: str | os.PathLike, name: str = LOCK_FILE, wait: bool = False, shared: bool = False):
         self.folder = Path(folder)
