@@ -52,19 +52,9 @@ class OutputDirLock:
             fcntl.flock(descriptor, mode if self.wait else mode | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _wait_for_holder_record(descriptor, mode)
-        else:
-            holder = None
-        if holder is not None:
-            os.close(descriptor)
-            who = (
-                f"PID {holder['pid']} on {holder.get('host', '?')}, since {holder.get('since', '?')}"
-                if "pid" in holder
-                else f"benchmark shards hold it shared: see their {self.folder}/.peft-motion.shard-*.lock"
-            )
-            raise OutputDirError(
-                f"{self.folder}: another run holds this output folder ({who}; lock file {self.path}); wait for it "
-                "to finish or choose another output_dir"
-            ) from None
+            if holder is not None:
+                os.close(descriptor)
+                raise OutputDirError(self._refusal(holder)) from None
         self._descriptor = descriptor
         if self.shared:  # no exclusive holder is alive: a record left in the file is a dead one's
             if _read_holder(descriptor):
@@ -74,6 +64,17 @@ class OutputDirLock:
         os.ftruncate(descriptor, 0)
         os.pwrite(descriptor, (json.dumps(holder) + "\n").encode(), 0)
         return self
+
+    def _refusal(self, holder: dict) -> str:
+        who = (
+            f"PID {holder['pid']} on {holder.get('host', '?')}, since {holder.get('since', '?')}"
+            if "pid" in holder
+            else f"benchmark shards hold it shared: see their {self.folder}/.peft-motion.shard-*.lock"
+        )
+        return (
+            f"{self.folder}: another run holds this output folder ({who}; lock file {self.path}); wait for it "
+            "to finish or choose another output_dir"
+        )
 
     def __exit__(self, *exc_info) -> None:
         if self._descriptor is not None:
@@ -112,7 +113,7 @@ def _names_a_live_run(holder: dict) -> bool:
     except (ProcessLookupError, ValueError, OverflowError):
         return False
     except PermissionError:  # alive, another user's
-        return True
+        pass
     return True
 
 
